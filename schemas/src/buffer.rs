@@ -60,6 +60,40 @@ impl fmt::Debug for MessageBuf {
     }
 }
 
+/// A writable, zeroed, 8-aligned heap buffer that becomes a [`MessageBuf`] without a copy: the
+/// memory a producer builds a message in when no other memory (a shared-memory sample) is lent
+/// for it.
+pub struct HeapBuffer {
+    storage: HeapStorage,
+}
+
+impl HeapBuffer {
+    pub fn zeroed(len: usize) -> HeapBuffer {
+        HeapBuffer { storage: HeapStorage::zeroed(len) }
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        self.storage.bytes()
+    }
+
+    pub fn bytes_mut(&mut self) -> &mut [u8] {
+        self.storage.bytes_mut()
+    }
+
+    pub fn len(&self) -> usize {
+        self.storage.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.storage.len == 0
+    }
+
+    /// Seals the buffer as an immutable message (the same memory, no copy).
+    pub fn into_message(self) -> MessageBuf {
+        MessageBuf::from_storage(Arc::new(self.storage))
+    }
+}
+
 /// Heap storage backed by `u64` words, so that the byte view is 8-aligned.
 pub(crate) struct HeapStorage {
     words: Box<[u64]>,

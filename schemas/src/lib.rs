@@ -27,7 +27,7 @@ mod text;
 mod tick;
 mod wire;
 
-pub use buffer::{MessageBuf, Storage};
+pub use buffer::{HeapBuffer, MessageBuf, Storage};
 pub use camera_info::{CameraInfo, CameraInfoView, Distortion, Intrinsics};
 pub use clock::monotonic_ns;
 pub use image::{Encoding, Image, ImageMeta, ImageRef, ImageView};

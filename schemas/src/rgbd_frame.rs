@@ -74,7 +74,8 @@ impl RgbdFrame {
         self
     }
 
-    fn layout(&self) -> Result<MessageLayout, WireError> {
+    /// Where every part of the frame goes; `total_len()` is the size of the buffer to loan.
+    pub fn layout(&self) -> Result<MessageLayout, WireError> {
         let labels = if self.meta.labels.is_absent() { 0 } else { self.meta.labels.byte_len()? };
         Ok(MessageLayout::new(
             MessageKind::RgbdFrame,
@@ -99,6 +100,47 @@ impl RgbdFrame {
 
     /// Builds the frame from pixel bytes, each checked against the intrinsics and encodings.
     pub fn build_from(&self, colour: &[u8], depth: &[u8], labels: Option<&[u8]>) -> Result<MessageBuf, WireError> {
+        self.check_parts(colour, depth, labels)?;
+        self.build_with(|c, d, l| copy_parts((c, d, l), colour, depth, labels))
+    }
+
+    /// Builds the frame in memory the caller owns (a loaned shared-memory sample of exactly
+    /// `layout()?.total_len()` bytes), letting `fill(colour, depth, labels)` write every pixel
+    /// in place (see [`RgbdFrame::build_with`]).
+    pub fn build_in(
+        &self,
+        dst: &mut [u8],
+        fill: impl FnOnce(&mut [u8], &mut [u8], &mut [u8]),
+    ) -> Result<(), WireError> {
+        self.meta.intrinsics.validate()?;
+        let layout = self.layout()?;
+        if dst.len() != layout.total_len() {
+            return Err(WireError::LengthMismatch { claimed: layout.total_len() as u64, actual: dst.len() });
+        }
+        layout.build_in(dst, bytemuck::bytes_of(&self.meta), self.timestamp_ns, |layout, dst| {
+            let mut sections = layout.sections_mut(dst).into_iter();
+            let mut next = || sections.next().expect("four sections");
+            next().copy_from_slice(self.frame_id.as_bytes());
+            let (colour, depth, labels) = (next(), next(), next());
+            fill(colour, depth, labels);
+        });
+        Ok(())
+    }
+
+    /// [`RgbdFrame::build_in`] from pixel bytes, each checked as in [`RgbdFrame::build_from`].
+    pub fn build_in_from(
+        &self,
+        dst: &mut [u8],
+        colour: &[u8],
+        depth: &[u8],
+        labels: Option<&[u8]>,
+    ) -> Result<(), WireError> {
+        self.check_parts(colour, depth, labels)?;
+        self.build_in(dst, |c, d, l| copy_parts((c, d, l), colour, depth, labels))
+    }
+
+    /// Checks pixel bytes against the intrinsics and encodings, so that copying them cannot panic.
+    fn check_parts(&self, colour: &[u8], depth: &[u8], labels: Option<&[u8]>) -> Result<(), WireError> {
         let check = |what: &'static str, meta: &ImageMeta, got: usize| -> Result<(), WireError> {
             let expected = if meta.is_absent() { 0 } else { meta.byte_len()? };
             if expected != got {
@@ -113,14 +155,16 @@ impl RgbdFrame {
         };
         check("colour bytes", &self.meta.colour, colour.len())?;
         check("depth bytes", &self.meta.depth, depth.len())?;
-        check("label bytes", &self.meta.labels, labels.map_or(0, |l| l.len()))?;
-        self.build_with(|c, d, l| {
-            c.copy_from_slice(colour);
-            d.copy_from_slice(depth);
-            if let Some(labels) = labels {
-                l.copy_from_slice(labels);
-            }
-        })
+        check("label bytes", &self.meta.labels, labels.map_or(0, |l| l.len()))
+    }
+}
+
+/// Copies checked pixel bytes into a frame's sections.
+fn copy_parts(dst: (&mut [u8], &mut [u8], &mut [u8]), colour: &[u8], depth: &[u8], labels: Option<&[u8]>) {
+    dst.0.copy_from_slice(colour);
+    dst.1.copy_from_slice(depth);
+    if let Some(labels) = labels {
+        dst.2.copy_from_slice(labels);
     }
 }
 
@@ -192,5 +236,43 @@ impl<'a> RgbdFrameView<'a> {
             depth,
             labels,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn builder() -> RgbdFrame {
+        let k = Intrinsics { width: 5, height: 3, fx: 4.0, fy: 4.0, cx: 2.0, cy: 1.0 };
+        RgbdFrame::new(k, Encoding::Rgb8, Encoding::Depth16, 5000.0).with_labels().index(7).frame_id("cam")
+    }
+
+    #[test]
+    fn building_in_dirty_memory_gives_the_bytes_of_a_heap_build() {
+        let colour: Vec<u8> = (0..45).collect();
+        let depth: Vec<u8> = (0..30).map(|i| 200 - i).collect();
+        let labels = vec![9u8; 30];
+        let frame = builder();
+        let heap = frame.build_from(&colour, &depth, Some(&labels)).expect("heap build");
+        // A reused shared-memory sample holds an earlier message's bytes: none may survive.
+        let mut words = vec![u64::MAX; frame.layout().expect("layout").total_len() / 8];
+        let dst: &mut [u8] = bytemuck::cast_slice_mut(&mut words);
+        frame.build_in_from(dst, &colour, &depth, Some(&labels)).expect("in-place build");
+        assert_eq!(dst, heap.bytes());
+        let view = RgbdFrameView::parse_bytes(dst).expect("a valid frame");
+        assert_eq!((view.index, view.frame_id), (7, "cam"));
+    }
+
+    #[test]
+    fn building_in_memory_of_the_wrong_size_or_from_wrong_parts_is_refused() {
+        let frame = builder();
+        let len = frame.layout().expect("layout").total_len();
+        let mut words = vec![0u64; len / 8 + 1];
+        let dst: &mut [u8] = bytemuck::cast_slice_mut(&mut words);
+        assert!(matches!(frame.build_in(dst, |_, _, _| {}), Err(WireError::LengthMismatch { .. })));
+        let dst = &mut dst[..len];
+        let short = frame.build_in_from(dst, &[0; 44], &[0; 30], Some(&[0; 30]));
+        assert!(matches!(short, Err(WireError::BadShape { what: "colour bytes", .. })), "{short:?}");
     }
 }
