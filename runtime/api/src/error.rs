@@ -20,6 +20,14 @@ pub enum EmitError {
     UnknownOutput(String),
     #[error("the graph is stopping")]
     Stopping,
+    /// No buffer could be lent for output `output` (the transport's pool is in use by
+    /// consumers, or the message is larger than the edge carries).
+    #[error("no {len} B buffer for output `{output}`: {reason}")]
+    Loan { output: String, len: usize, reason: String },
+    /// An edge that leaves this process could not take the message; every other consumer of
+    /// the output got it.
+    #[error("edge `{edge}`: {reason}")]
+    Edge { edge: String, reason: String },
 }
 
 /// What an operator returns when it cannot do its job. The engine adds the node id, the input

@@ -12,6 +12,7 @@
 mod error;
 pub mod harness;
 mod operator;
+mod output_buffer;
 mod params;
 mod registry;
 mod spec;
@@ -20,6 +21,7 @@ pub use cellflow_schemas as schemas;
 pub use cellflow_schemas::MessageBuf;
 pub use error::{EmitError, OperatorError, ParamError};
 pub use operator::{DynOperator, Emitter, InitContext, Input, LogLevel, Operator, Outputs, SourceState};
+pub use output_buffer::{LentMemory, OutputBuffer, OutputMemory};
 pub use params::{ParamValue, Params};
 pub use registry::{OperatorEntry, Registry};
 pub use spec::{OperatorKind, OperatorSpec, ParamSpec, ParamType, PortSpec, PortType, QueuePolicy};

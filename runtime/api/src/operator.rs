@@ -1,6 +1,6 @@
 use std::time::Duration;
 
-use crate::{EmitError, MessageBuf, OperatorError, OperatorSpec, Params, PortSpec};
+use crate::{EmitError, MessageBuf, OperatorError, OperatorSpec, OutputBuffer, Params, PortSpec};
 
 /// Severity of a message an operator logs; the CLI decides how it is shown.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -49,6 +49,18 @@ pub struct Input<'a> {
 /// Implemented by the in-process executor, by a process-boundary transport, and by test harnesses.
 pub trait Emitter {
     fn emit(&mut self, output: usize, message: MessageBuf) -> Result<(), EmitError>;
+    /// Memory for a message of `len` bytes to be sent on `output` with [`Emitter::emit_loan`].
+    /// The default is a zeroed heap buffer; an engine whose output leaves the process lends
+    /// its transport's memory instead (see [`OutputBuffer`]).
+    fn loan(&mut self, output: usize, len: usize) -> Result<OutputBuffer, EmitError> {
+        let _ = output;
+        Ok(OutputBuffer::heap(len))
+    }
+    /// Sends a message built in a buffer from [`Emitter::loan`]. The default seals it into a
+    /// [`MessageBuf`] (no copy for a heap buffer) and hands it to [`Emitter::emit`].
+    fn emit_loan(&mut self, output: usize, buffer: OutputBuffer) -> Result<(), EmitError> {
+        self.emit(output, buffer.into_message())
+    }
     fn log(&mut self, level: LogLevel, text: String);
     /// Progress of a finite source: `done` items out of `total` (when known).
     fn progress(&mut self, done: u64, total: Option<u64>);
@@ -70,9 +82,29 @@ impl<'a> Outputs<'a> {
 
     /// Sends `message` on output `port` to every input wired to it (no copy: edges share the buffer).
     pub fn send(&mut self, port: &str, message: MessageBuf) -> Result<(), EmitError> {
-        let index =
-            self.ports.iter().position(|p| p.name == port).ok_or_else(|| EmitError::UnknownOutput(port.to_string()))?;
+        let index = self.index(port)?;
         self.emitter.emit(index, message)
+    }
+
+    /// Memory for one message of exactly `len` bytes to be sent on output `port`: build the
+    /// message in it (`Image::build_in`, `RgbdFrame::build_in`), then [`Outputs::send_loan`].
+    /// When every consumer of the port is in another process, this is a shared-memory sample of
+    /// the edge and the message crosses without a copy; otherwise it is heap memory that
+    /// becomes the message without a copy. Up to two loans of one port may be held at once.
+    pub fn loan(&mut self, port: &str, len: usize) -> Result<OutputBuffer, EmitError> {
+        let index = self.index(port)?;
+        self.emitter.loan(index, len)
+    }
+
+    /// Sends a message built in a buffer from [`Outputs::loan`] on output `port`, to every
+    /// input wired to it. (A buffer loaned for another port is sent too, as a copy.)
+    pub fn send_loan(&mut self, port: &str, buffer: OutputBuffer) -> Result<(), EmitError> {
+        let index = self.index(port)?;
+        self.emitter.emit_loan(index, buffer)
+    }
+
+    fn index(&self, port: &str) -> Result<usize, EmitError> {
+        self.ports.iter().position(|p| p.name == port).ok_or_else(|| EmitError::UnknownOutput(port.to_string()))
     }
 
     pub fn log(&mut self, level: LogLevel, text: impl Into<String>) {
