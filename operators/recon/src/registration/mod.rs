@@ -1,14 +1,16 @@
 //! Point cloud registration, the building blocks of the fragment pipeline of thesis §4.2.1
 //! (Open3D's reconstruction system): voxel downsampling and normals ([`PointSet`]),
 //! point-to-plane ICP ([`point_to_plane_icp`]), coloured ICP (Park, Zhou and Koltun 2017,
-//! [`coloured_icp`]), FPFH features ([`fpfh`]) and RANSAC global registration on feature
-//! matches ([`ransac_global_registration`]).
+//! [`coloured_icp`]), FPFH features ([`fpfh`]), RANSAC global registration on feature
+//! matches ([`ransac_global_registration`]) and fast global registration (Zhou, Park and Koltun
+//! 2016, [`fast_global_registration`]).
 //!
 //! Every registration answers a [`RegistrationResult`] in Open3D's terms: `fitness` = inlier
 //! correspondences / source points, `inlier_rmse` over the inliers, for the returned transform.
 //! Transforms map **source into target** (`target_from_source`).
 
 mod coloured_icp;
+mod fgr;
 mod fpfh;
 mod icp;
 mod kd_tree;
@@ -19,6 +21,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, Translation3, Uni
 use rayon::prelude::*;
 
 pub use coloured_icp::{ColouredIcpOptions, coloured_icp};
+pub use fgr::{FgrOptions, fast_global_registration, fgr_correspondences, fgr_optimise};
 pub use fpfh::{FPFH_BINS, Fpfh, fpfh};
 pub use icp::{IcpOptions, point_to_plane_icp};
 pub use point_set::PointSet;

@@ -1,0 +1,385 @@
+//! Fast global registration (Zhou, Park and Koltun 2016, "Fast Global Registration", ECCV; the
+//! method behind Open3D's `registration_fgr_based_on_feature_matching`), written from the
+//! paper's equations: one robust objective over fixed feature correspondences, optimised
+//! without a single nearest-neighbour query in 3-D — the alternative to RANSAC that thesis
+//! §4.2.1 names for aligning non-consecutive pairs.
+//!
+//! **Correspondences** (§3 of the paper). `K_I`: every source point with its nearest target
+//! point in feature space and every target point with its nearest source point. `K_II`: the
+//! reciprocal ones (each is the other's nearest). `K_III`: the correspondences of random
+//! triples from `K_II` whose three pairwise point distances agree between source and target
+//! within the ratio τ (`tuple_scale`, 0.95 as Open3D), at most `max_tuple_count` triples.
+//!
+//! **Objective** (eq. 3–6). With `r = T s − t` for a correspondence (s, t), the Geman–McClure
+//! kernel `ρ(r) = μ‖r‖² / (μ + ‖r‖²)` is written with a line process `l ∈ [0, 1]`:
+//!
+//! `E(T, L) = Σ l ‖T s − t‖² + Σ μ (√l − 1)²`,
+//!
+//! minimised alternately: for fixed T, `∂E/∂l = 0` gives `l = (μ / (μ + ‖r‖²))²` (eq. 6); for
+//! fixed L, one Gauss–Newton step on se(3), `T ← exp(ξ) T` with `J = [−[T s]ₓ | I]` and
+//! `(Σ l JᵀJ) ξ = −Σ l Jᵀ r` (eq. 8–9).
+//!
+//! **Graduated non-convexity**: μ starts at D² (D = the diameter of the larger cloud), where the
+//! objective is almost least squares and has one basin, and is divided by `division_factor`
+//! (1.4) every 4 iterations down to δ² (δ = `max_correspondence_distance`), where only
+//! correspondences within about δ still count; 64 iterations in all.
+//!
+//! The answer is evaluated on the whole clouds as the other registrations are (fitness, inlier
+//! RMSE at δ). A pair with too few consistent correspondences is not an error: it returns the
+//! identity with its (low) fitness.
+
+use std::collections::BTreeSet;
+
+use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
+use rayon::prelude::*;
+
+use super::{
+    FPFH_BINS, Fpfh, KdTree, PointSet, RegistrationError, RegistrationResult, check_distance, check_nonempty,
+    correspondences, gauss_newton_step, result_of,
+};
+use crate::se3::exp_twist;
+
+/// Settings of [`fast_global_registration`]; defaults as Open3D's `FastGlobalRegistrationOption`
+/// except the distance, which is the reconstruction system's 1.4 × the 0.05 m voxel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FgrOptions {
+    /// δ: where graduated non-convexity stops, and the inlier distance of the result (m).
+    pub max_correspondence_distance: f64,
+    /// μ is divided by this every 4 iterations.
+    pub division_factor: f64,
+    /// Graduated non-convexity on (off: μ = δ² from the start, a local method).
+    pub decrease_mu: bool,
+    pub iterations: usize,
+    /// τ of the tuple test: the shorter/longer ratio the distances of a triple must keep.
+    pub tuple_scale: f64,
+    pub max_tuple_count: usize,
+    pub seed: u64,
+}
+
+impl Default for FgrOptions {
+    fn default() -> FgrOptions {
+        FgrOptions {
+            max_correspondence_distance: 1.4 * super::DEFAULT_VOXEL,
+            division_factor: 1.4,
+            decrease_mu: true,
+            iterations: 64,
+            tuple_scale: 0.95,
+            max_tuple_count: 1000,
+            seed: 0xF62,
+        }
+    }
+}
+
+impl FgrOptions {
+    fn validate(&self) -> Result<(), RegistrationError> {
+        check_distance("max_correspondence_distance", self.max_correspondence_distance)?;
+        let bad = |name, reason: &str| Err(RegistrationError::BadOption { name, reason: reason.to_string() });
+        if !(self.division_factor.is_finite() && self.division_factor > 1.0) {
+            return bad("division_factor", "must be greater than 1");
+        }
+        if !(self.tuple_scale > 0.0 && self.tuple_scale < 1.0) {
+            return bad("tuple_scale", "must be in (0, 1)");
+        }
+        if self.max_tuple_count == 0 {
+            return bad("max_tuple_count", "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+fn feature_distance(a: &[f32; FPFH_BINS], b: &[f32; FPFH_BINS]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// For each histogram of `from`, the index of the nearest one in `to` (brute force: a 33-D
+/// k-d tree prunes little at these sizes).
+fn nearest_features(from: &Fpfh, to: &Fpfh) -> Vec<usize> {
+    from.histograms
+        .par_iter()
+        .map(|h| {
+            let mut best = (f32::INFINITY, 0);
+            for (j, g) in to.histograms.iter().enumerate() {
+                let d = feature_distance(h, g);
+                if d < best.0 {
+                    best = (d, j);
+                }
+            }
+            best.1
+        })
+        .collect()
+}
+
+/// splitmix64, so that the tuple test is reproducible.
+struct Sampler(u64);
+
+impl Sampler {
+    fn below(&mut self, n: usize) -> usize {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) % n as u64) as usize
+    }
+}
+
+/// The correspondences `K_III` of the paper (source index, target index), sorted.
+pub fn fgr_correspondences(
+    source: &PointSet,
+    target: &PointSet,
+    source_features: &Fpfh,
+    target_features: &Fpfh,
+    options: &FgrOptions,
+) -> Result<Vec<(usize, usize)>, RegistrationError> {
+    check_nonempty(source, target)?;
+    options.validate()?;
+    if source_features.histograms.len() != source.len() || target_features.histograms.len() != target.len() {
+        return Err(RegistrationError::BadOption {
+            name: "features",
+            reason: "need one histogram per point of each cloud".into(),
+        });
+    }
+    let forward = nearest_features(source_features, target_features);
+    let backward = nearest_features(target_features, source_features);
+    // K_II: the reciprocal pairs of K_I (a reciprocal pair is found from both sides; keep it once).
+    let reciprocal: Vec<(usize, usize)> =
+        forward.iter().enumerate().filter(|&(i, &j)| backward[j] == i).map(|(i, &j)| (i, j)).collect();
+    if reciprocal.len() < 3 {
+        return Ok(reciprocal);
+    }
+    // K_III: the tuple test, on up to 100 × |K_II| random triples (as Open3D's trial budget).
+    let tau = options.tuple_scale;
+    let agrees = |a: &(usize, usize), b: &(usize, usize)| {
+        let ds = (source.points[a.0] - source.points[b.0]).norm();
+        let dt = (target.points[a.1] - target.points[b.1]).norm();
+        ds.min(dt) > tau * ds.max(dt)
+    };
+    let mut sampler = Sampler(options.seed);
+    let mut kept = BTreeSet::new();
+    let mut tuples = 0;
+    for _ in 0..100 * reciprocal.len() {
+        let [a, b, c] = [0; 3].map(|_| sampler.below(reciprocal.len()));
+        if a == b || b == c || a == c {
+            continue;
+        }
+        let (pa, pb, pc) = (&reciprocal[a], &reciprocal[b], &reciprocal[c]);
+        if agrees(pa, pb) && agrees(pb, pc) && agrees(pa, pc) {
+            kept.extend([*pa, *pb, *pc]);
+            tuples += 1;
+            if tuples >= options.max_tuple_count {
+                break;
+            }
+        }
+    }
+    Ok(kept.into_iter().collect())
+}
+
+/// The diameter of a point set, bounded by its bounding-box diagonal.
+fn diameter(points: &[Point3<f64>]) -> f64 {
+    let (mut lo, mut hi) = (Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3]));
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    (hi - lo).norm()
+}
+
+/// Minimises the line-process objective over given correspondences (source index, target
+/// index), from the identity; returns `target_from_source` and the iterations run.
+pub fn fgr_optimise(
+    source: &PointSet,
+    target: &PointSet,
+    pairs: &[(usize, usize)],
+    options: &FgrOptions,
+) -> Result<(Isometry3<f64>, usize), RegistrationError> {
+    check_nonempty(source, target)?;
+    options.validate()?;
+    if let Some(&(i, j)) = pairs.iter().find(|&&(i, j)| i >= source.len() || j >= target.len()) {
+        return Err(RegistrationError::BadOption {
+            name: "correspondences",
+            reason: format!("pair ({i}, {j}) is outside the clouds ({} and {} points)", source.len(), target.len()),
+        });
+    }
+    let mut transform = Isometry3::identity();
+    if pairs.len() < 3 {
+        return Ok((transform, 0));
+    }
+    let floor = options.max_correspondence_distance.powi(2);
+    let mut mu = if options.decrease_mu {
+        diameter(&source.points).max(diameter(&target.points)).powi(2).max(floor)
+    } else {
+        floor
+    };
+    let mut iterations = 0;
+    for iteration in 0..options.iterations {
+        if options.decrease_mu && iteration > 0 && iteration % 4 == 0 {
+            mu = (mu / options.division_factor).max(floor);
+        }
+        iterations += 1;
+        let (mut jtj, mut jtr) = (Matrix6::zeros(), Vector6::zeros());
+        for &(i, j) in pairs {
+            let s = transform * source.points[i];
+            let r = s - target.points[j];
+            // eq. 6: the optimal line process for this T.
+            let l = (mu / (mu + r.norm_squared())).powi(2);
+            // The three rows of J = [−[s]ₓ | I]: row k is (e_k × s, e_k) with e_k × s = −[s]ₓ e_k.
+            for k in 0..3 {
+                let mut e = nalgebra::Vector3::zeros();
+                e[k] = 1.0;
+                let rot = s.coords.cross(&e);
+                let row = Vector6::new(rot.x, rot.y, rot.z, e.x, e.y, e.z);
+                jtj += row * row.transpose() * l;
+                jtr += row * (r[k] * l);
+            }
+        }
+        let Some(step) = gauss_newton_step(&jtj, &jtr) else { break };
+        transform = exp_twist(&step) * transform;
+        // Once μ is at its floor, a step that no longer moves anything ends the iteration.
+        if mu <= floor && step.norm() < 1e-10 {
+            break;
+        }
+    }
+    Ok((transform, iterations))
+}
+
+/// Aligns `source` to `target` without an initial guess, from FPFH features (one histogram per
+/// point of each cloud).
+pub fn fast_global_registration(
+    source: &PointSet,
+    target: &PointSet,
+    source_features: &Fpfh,
+    target_features: &Fpfh,
+    options: &FgrOptions,
+) -> Result<RegistrationResult, RegistrationError> {
+    let pairs = fgr_correspondences(source, target, source_features, target_features, options)?;
+    let (transform, iterations) = fgr_optimise(source, target, &pairs, options)?;
+    let tree = KdTree::build(&target.points);
+    let found = correspondences(source, &tree, &transform, options.max_correspondence_distance);
+    Ok(result_of(source, &found, transform, iterations))
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    use super::*;
+    use crate::registration::test_clouds::{room_cloud, view_cloud};
+    use crate::registration::{DEFAULT_VOXEL, RansacOptions, fpfh, ransac_global_registration};
+    use crate::test_scene::Noise;
+
+    /// Translation (m) and rotation (degrees) between two transforms.
+    fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+        let d = a.inverse() * b;
+        (d.translation.vector.norm(), d.rotation.angle().to_degrees())
+    }
+
+    fn large_motion() -> Isometry3<f64> {
+        Isometry3::from_parts(Translation3::new(0.8, -0.5, 1.2), UnitQuaternion::from_euler_angles(0.6, -1.1, 0.9))
+    }
+
+    #[test]
+    fn recovers_a_large_motion_through_thirty_percent_wrong_correspondences_and_noise() {
+        let target = room_cloud(0.05);
+        let truth = large_motion();
+        let mut noise = Noise(7);
+        let mut source = target.transformed(&truth.inverse());
+        for p in &mut source.points {
+            *p += Vector3::new(noise.normal(), noise.normal(), noise.normal()) * 0.003;
+        }
+        // Every source point matched to its own target point, except 30 % matched at random.
+        let n = target.len();
+        let pairs: Vec<(usize, usize)> = (0..n)
+            .map(|i| if noise.uniform() < 0.3 { (i, (noise.uniform() * n as f64) as usize % n) } else { (i, i) })
+            .collect();
+        let wrong = pairs.iter().filter(|(i, j)| i != j).count();
+        assert!(wrong as f64 > 0.25 * n as f64, "{wrong} of {n} wrong");
+        let options = FgrOptions::default();
+        let (found, iterations) = fgr_optimise(&source, &target, &pairs, &options).unwrap();
+        let (dt, dr) = pose_error(&truth, &found);
+        eprintln!("FGR, {n} pairs, {wrong} wrong: {:.2} mm, {dr:.3}° after {iterations} iterations", dt * 1e3);
+        assert!(dt < 0.003 && dr < 0.2, "{dt} m, {dr}°");
+        // Plain least squares over the same pairs (every l = 1) is pulled off by the wrong ones.
+        let (from, to): (Vec<_>, Vec<_>) = pairs.iter().map(|&(i, j)| (source.points[i], target.points[j])).unzip();
+        let least_squares = crate::registration::kabsch(&from, &to).unwrap();
+        let (lt, lr) = pose_error(&truth, &least_squares);
+        eprintln!("least squares over the same pairs: {:.0} mm, {lr:.1}°", lt * 1e3);
+        assert!(lt > 10.0 * dt.max(0.001), "least squares {lt} m vs FGR {dt} m");
+    }
+
+    #[test]
+    #[cfg_attr(debug_assertions, ignore = "RANSAC's 100 000 draws take ~30 s unoptimised; run with --release")]
+    fn agrees_with_ransac_on_two_views_with_a_large_motion() {
+        let voxel = DEFAULT_VOXEL;
+        let world_from_b = Isometry3::from_parts(
+            Translation3::new(0.15, 0.0, 0.05),
+            UnitQuaternion::from_euler_angles(0.0, 0.15, 0.0),
+        );
+        let far = large_motion();
+        let target = view_cloud(&Isometry3::identity(), voxel);
+        let source = view_cloud(&world_from_b, voxel).transformed(&far);
+        let truth = world_from_b * far.inverse();
+        let (fs, ft) = (fpfh(&source, 5.0 * voxel, 100).unwrap(), fpfh(&target, 5.0 * voxel, 100).unwrap());
+        let fgr = fast_global_registration(&source, &target, &fs, &ft, &FgrOptions::default()).unwrap();
+        let ransac = ransac_global_registration(&source, &target, &fs, &ft, &RansacOptions::default()).unwrap();
+        let (dt, dr) = pose_error(&truth, &fgr.target_from_source);
+        let (rt, rr) = pose_error(&ransac.target_from_source, &fgr.target_from_source);
+        eprintln!(
+            "FGR: {:.1} mm, {dr:.2}° from truth, {:.1} mm, {rr:.2}° from RANSAC; fitness {:.3} vs RANSAC {:.3}",
+            dt * 1e3,
+            rt * 1e3,
+            fgr.fitness,
+            ransac.fitness
+        );
+        assert!(dt < 2.0 * voxel && dr < 3.0, "{dt} m, {dr}°: {fgr:?}");
+        assert!(rt < 2.0 * voxel && rr < 3.0, "FGR and RANSAC disagree by {rt} m, {rr}°");
+        assert!(fgr.fitness > 0.5, "{fgr:?}");
+    }
+
+    #[test]
+    fn an_unrelated_pair_gets_a_low_fitness() {
+        // A coarse voxel keeps the brute-force feature matching quick in a debug build.
+        let voxel = 0.1;
+        let target = room_cloud(voxel);
+        // A noise blob of the same size: nothing in it matches the room.
+        let mut noise = Noise(21);
+        let mut blob = PointSet {
+            points: (0..target.len())
+                .map(|_| Point3::new(noise.uniform(), noise.uniform(), noise.uniform()) * 2.0)
+                .collect(),
+            ..PointSet::default()
+        };
+        blob.estimate_normals(2.0 * voxel, 30, &Point3::new(1.0, 1.0, -3.0));
+        let (fs, ft) = (fpfh(&blob, 5.0 * voxel, 100).unwrap(), fpfh(&target, 5.0 * voxel, 100).unwrap());
+        let result = fast_global_registration(&blob, &target, &fs, &ft, &FgrOptions::default()).unwrap();
+        eprintln!("FGR on an unrelated pair: {result:?}");
+        assert!(result.fitness < 0.3, "{result:?}");
+        assert!(result.target_from_source.translation.vector.iter().all(|x| x.is_finite()));
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let cloud = room_cloud(0.1);
+        let f = fpfh(&cloud, 0.3, 30).unwrap();
+        let short = Fpfh { histograms: f.histograms[..2].to_vec() };
+        let options = FgrOptions::default();
+        assert!(matches!(
+            fast_global_registration(&cloud, &cloud, &short, &f, &options),
+            Err(RegistrationError::BadOption { name: "features", .. })
+        ));
+        assert!(matches!(
+            fgr_optimise(&cloud, &cloud, &[(0, cloud.len())], &options),
+            Err(RegistrationError::BadOption { name: "correspondences", .. })
+        ));
+        let bad = FgrOptions { division_factor: 1.0, ..options };
+        assert!(matches!(
+            fast_global_registration(&cloud, &cloud, &f, &f, &bad),
+            Err(RegistrationError::BadOption { name: "division_factor", .. })
+        ));
+        assert_eq!(
+            fast_global_registration(&PointSet::default(), &cloud, &f, &f, &options),
+            Err(RegistrationError::Empty { cloud: "source" })
+        );
+        // Too few correspondences: the identity, not an error.
+        let (t, _) = fgr_optimise(&cloud, &cloud, &[(0, 1)], &options).unwrap();
+        assert_eq!(t, Isometry3::identity());
+    }
+}
