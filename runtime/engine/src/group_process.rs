@@ -7,15 +7,29 @@
 //! suspect, so the group stops and the process exits with [`EXIT_NODE_PANICKED`]: that is a
 //! failure, and `restart: on-failure` brings the whole group back with fresh operators. The
 //! other processes see a gap on their shared-memory inputs, not an error.
+//!
+//! Edges going out of the process are outlets of their producers' outputs
+//! ([`crate::shm::bridge::ShmOutlet`]), opened before anything runs; a blocked send on one is
+//! ended by the executor's two-step stop like any blocked send. So that this happens before
+//! the supervisor's SIGKILL, a group process drains for at most [`GROUP_GRACE_PERIOD`], half
+//! the supervisor's default grace period.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
+use std::time::Duration;
 
 use cellflow_api::Registry;
 
-use crate::executor::{Event, Executor, Outcome, RunReport, StartError, StopHandle};
+use crate::executor::{DEFAULT_GRACE_PERIOD, Event, Executor, Outcome, RunReport, StartError, StopHandle};
 use crate::model::Graph;
 use crate::partition::{Partition, PartitionError, RunBinding};
+use crate::shm::ShmDomain;
+use crate::shm::bridge::{ShmOutlet, ShmOutletError};
+
+/// How long a group process lets its queues drain after a stop before it abandons them (and
+/// interrupts blocked sends of transforms and sinks): well inside the supervisor's default
+/// grace period, so that the process ends on its own before it would be killed.
+pub const GROUP_GRACE_PERIOD: Duration = Duration::from_millis(DEFAULT_GRACE_PERIOD.as_millis() as u64 / 2);
 
 /// Exit status of a group process whose node panicked (EX_SOFTWARE).
 pub const EXIT_NODE_PANICKED: i32 = 70;
@@ -31,6 +45,8 @@ pub enum GroupRunError {
     Partition(#[from] PartitionError),
     #[error("cannot start process `{process}`: {source}")]
     Start { process: String, source: StartError },
+    #[error("process `{process}` cannot open its end of edge `{edge}`: {source}")]
+    Outlet { process: String, edge: String, source: ShmOutletError },
 }
 
 /// How a group process ended, and the status it should exit with.
@@ -52,10 +68,14 @@ impl GroupOutcome {
     }
 }
 
-/// A group process about to run: its share of the graph and a registry with the bridges.
+/// A group process about to run: its share of the graph, a registry with the bridges, and the
+/// producing ends of its outgoing edges.
 pub struct GroupProcess {
     share: Graph,
     registry: Registry,
+    /// (producer node, output, outlet), in the partition's order.
+    outlets: Vec<(String, String, ShmOutlet)>,
+    grace_period: Duration,
 }
 
 impl GroupProcess {
@@ -66,9 +86,26 @@ impl GroupProcess {
         binding: &RunBinding,
         mut registry: Registry,
     ) -> Result<GroupProcess, GroupRunError> {
-        let share = Partition::of(graph).share_of(graph, process, binding)?;
+        let partition = Partition::of(graph);
+        let share = partition.share_of(graph, process, binding)?;
         crate::shm::bridge::register(&mut registry);
-        Ok(GroupProcess { share, registry })
+        let mut outlets = Vec::new();
+        for crossing in partition.outgoing(process) {
+            let outlet_error =
+                |source| GroupRunError::Outlet { process: process.to_string(), edge: crossing.edge.clone(), source };
+            let domain = ShmDomain::new(&binding.prefix).map_err(|e| outlet_error(e.into()))?;
+            let outlet = ShmOutlet::open(&domain, &binding.instance, process, &crossing.edge, crossing.edge_spec())
+                .map_err(outlet_error)?;
+            outlets.push((crossing.from_node.clone(), crossing.from_output.clone(), outlet));
+        }
+        Ok(GroupProcess { share, registry, outlets, grace_period: GROUP_GRACE_PERIOD })
+    }
+
+    /// How long queues may drain after a stop (default [`GROUP_GRACE_PERIOD`]); keep it shorter
+    /// than the supervisor's grace period.
+    pub fn grace_period(mut self, grace_period: Duration) -> GroupProcess {
+        self.grace_period = grace_period;
+        self
     }
 
     pub fn share(&self) -> &Graph {
@@ -93,7 +130,11 @@ impl GroupProcess {
             let panicked = panicked.clone();
             let stop_now = stop_now.clone();
             let handle_cell = handle_cell.clone();
-            Executor::new(&self.share, &self.registry)
+            let mut executor = Executor::new(&self.share, &self.registry).grace_period(self.grace_period);
+            for (node, output, outlet) in self.outlets {
+                executor = executor.outlet(&node, &output, Box::new(outlet));
+            }
+            executor
                 .on_event(move |event| {
                     if let Event::NodeError(error) = event
                         && error.panicked

@@ -2,21 +2,23 @@
 //!
 //! [`Partition::of`] finds the groups and the edges that cross between them;
 //! [`Partition::share_of`] gives one group its own graph: its nodes, plus a `shm/receive`
-//! source for every edge coming in and a `shm/send` sink for every edge going out
-//! ([`crate::shm::bridge`]). Edges inside a group stay in-process; a group process runs its
+//! source for every edge coming in ([`crate::shm::bridge`]). An edge going out is no node of
+//! the share: the group process attaches it to the producer's output as an outlet
+//! ([`Partition::outgoing`], [`crate::executor::Outlet`]), so the producer builds its messages
+//! in the edge's shared memory. Edges inside a group stay in-process; a group process runs its
 //! share with the ordinary executor.
 //!
 //! **Invariant:** a crossing edge keeps the queue depth and policy of the input it feeds; the
-//! consumer's queue is the shared-memory subscriber's, and the in-process hop after the bridge
-//! has the same depth and policy.
+//! consumer's queue is the shared-memory subscriber's, and the in-process hop after the
+//! receiving bridge has the same depth and policy.
 
 use std::collections::BTreeMap;
 
 use cellflow_api::{ParamValue, Params, QueuePolicy};
 
-use crate::model::{Deployment, Graph, InputSource, Node, NodeInput, NodeOutput};
-use crate::shm::bridge::{RECEIVE_OP, SEND_OP};
-use crate::shm::{DEFAULT_MAX_MESSAGE_LEN, InstanceId};
+use crate::model::{Deployment, Graph, InputSource, Node, NodeOutput};
+use crate::shm::bridge::RECEIVE_OP;
+use crate::shm::{DEFAULT_MAX_MESSAGE_LEN, EdgeSpec, InstanceId};
 use crate::supervisor::RestartPolicy;
 
 /// One OS process of a graph.
@@ -42,6 +44,13 @@ pub struct Crossing {
     pub type_name: String,
     pub depth: usize,
     pub policy: QueuePolicy,
+}
+
+impl Crossing {
+    /// The shared-memory edge's spec, the same at both ends: the consumer input's depth and policy.
+    pub fn edge_spec(&self) -> EdgeSpec {
+        EdgeSpec::new(self.depth, self.policy).max_message_len(DEFAULT_MAX_MESSAGE_LEN)
+    }
 }
 
 /// A graph's process groups and the edges between them.
@@ -108,8 +117,14 @@ impl Partition {
         self.groups.iter().find(|g| g.name == name)
     }
 
-    /// The graph that process `process` runs: its nodes, with every crossing edge replaced by
-    /// a bridge node bound to the run's services.
+    /// The crossing edges whose producer is in process `process`, in the partition's order.
+    pub fn outgoing<'a>(&'a self, process: &'a str) -> impl Iterator<Item = &'a Crossing> + 'a {
+        self.crossings.iter().filter(move |c| c.from_process == process)
+    }
+
+    /// The graph that process `process` runs: its nodes, with every incoming crossing edge read
+    /// from a `shm/receive` bridge node bound to the run's services (outgoing ones are outlets,
+    /// see [`Partition::outgoing`]).
     pub fn share_of(&self, graph: &Graph, process: &str, binding: &RunBinding) -> Result<Graph, PartitionError> {
         let Some(group) = self.group(process) else {
             let known: Vec<String> = self.groups.iter().map(|g| format!("`{}`", g.name)).collect();
@@ -142,27 +157,6 @@ impl Partition {
             }
             nodes.push(node);
         }
-        for (i, crossing) in self.crossings.iter().enumerate().filter(|(_, c)| c.from_process == process) {
-            nodes.push(Node {
-                id: format!("shm-out-{i}"),
-                op: SEND_OP.to_string(),
-                params: bridge_params(binding, process, crossing),
-                inputs: vec![NodeInput {
-                    name: "in".into(),
-                    source: InputSource::Node {
-                        node: crossing.from_node.clone(),
-                        output: crossing.from_output.clone(),
-                    },
-                    type_name: crossing.type_name.clone(),
-                    // The producer never waits on the bridge longer than on the consumer itself.
-                    queue: crossing.depth,
-                    policy: crossing.policy,
-                }],
-                outputs: Vec::new(),
-                on_error: Default::default(),
-                deploy: Deployment::default(),
-            });
-        }
         Ok(Graph { name: format!("{}/{process}", graph.name), nodes })
     }
 }
@@ -176,7 +170,7 @@ fn bridge_params(binding: &RunBinding, process: &str, crossing: &Crossing) -> Pa
         .set("edge", crossing.edge.as_str())
         .set("depth", ParamValue::Int(crossing.depth as i64))
         .set("policy", crossing.policy.name())
-        .set("max_message_len", ParamValue::Int(DEFAULT_MAX_MESSAGE_LEN as i64));
+        .set("max_message_len", ParamValue::Int(crossing.edge_spec().max_message_len as i64));
     params
 }
 

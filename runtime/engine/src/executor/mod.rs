@@ -6,6 +6,9 @@
 //! RunningGraph::{stats(), stop_handle(), request_stop(), wait() -> RunReport}
 //! ```
 //!
+//! An output may also feed edges that leave the process: [`Executor::outlet`] attaches an
+//! [`Outlet`] to it, driven by the producing node's thread ([`outlet`]).
+//!
 //! Key design decisions:
 //! - every operator is built before any thread starts, so a missing file is reported naming
 //!   its node and nothing runs ([`StartError`]);
@@ -18,6 +21,7 @@
 
 pub mod edge;
 pub mod events;
+pub mod outlet;
 pub mod stats;
 
 mod control;
@@ -36,12 +40,13 @@ use serde::Serialize;
 pub use control::StopHandle;
 pub use edge::{EdgeReceiver, EdgeSendError, EdgeSender, edge};
 pub use events::{ErrorAction, Event, EventSink, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
-pub use stats::{GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, Progress};
+pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError};
+pub use stats::{GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, OutletSnapshot, Progress};
 pub use stop::StopSignal;
 
 use crate::model::{Graph, InputSource};
 use control::RunControl;
-use node_runner::{NodeEmitter, NodeRunner, RunnerInput};
+use node_runner::{NodeEmitter, NodeRunner, OutputWiring, RunnerInput};
 
 /// How long queues may drain after a stop request before they are abandoned.
 pub const DEFAULT_GRACE_PERIOD: Duration = Duration::from_secs(2);
@@ -56,11 +61,26 @@ pub struct Executor<'a> {
     registry: &'a Registry,
     grace_period: Duration,
     events: EventSink,
+    /// (node, output, outlet), in the order they were attached.
+    outlets: Vec<(String, String, Box<dyn Outlet>)>,
 }
 
 impl<'a> Executor<'a> {
     pub fn new(graph: &'a Graph, registry: &'a Registry) -> Executor<'a> {
-        Executor { graph, registry, grace_period: DEFAULT_GRACE_PERIOD, events: Arc::new(|_: &Event| {}) }
+        Executor {
+            graph,
+            registry,
+            grace_period: DEFAULT_GRACE_PERIOD,
+            events: Arc::new(|_: &Event| {}),
+            outlets: Vec::new(),
+        }
+    }
+
+    /// Wires output `output` of node `node` to an edge that leaves this process, besides any
+    /// in-process edges. The first outlet attached to an output lends the memory of its loans.
+    pub fn outlet(mut self, node: &str, output: &str, outlet: Box<dyn Outlet>) -> Executor<'a> {
+        self.outlets.push((node.to_string(), output.to_string(), outlet));
+        self
     }
 
     /// How long queues may drain after a stop request (default [`DEFAULT_GRACE_PERIOD`]).
@@ -78,10 +98,11 @@ impl<'a> Executor<'a> {
 
     /// Builds every operator, wires every edge, then starts one thread per node and per timer.
     /// Nothing runs unless every node could be built.
-    pub fn start(self) -> Result<RunningGraph, StartError> {
+    pub fn start(mut self) -> Result<RunningGraph, StartError> {
         let started = Instant::now();
         let control = Arc::new(RunControl::new(self.events.clone()));
-        let mut plan = self.plan(&control, started)?;
+        let outlets = std::mem::take(&mut self.outlets);
+        let mut plan = self.plan(&control, started, outlets)?;
 
         let (done_tx, done_rx) = crossbeam_channel::unbounded::<usize>();
         let mut timer_threads = Vec::new();
@@ -123,7 +144,12 @@ impl<'a> Executor<'a> {
     }
 
     /// Builds operators and edges; reports every node that cannot be started at once.
-    fn plan(&self, control: &Arc<RunControl>, started: Instant) -> Result<Plan, StartError> {
+    fn plan(
+        &self,
+        control: &Arc<RunControl>,
+        started: Instant,
+        outlets: Vec<(String, String, Box<dyn Outlet>)>,
+    ) -> Result<Plan, StartError> {
         let graph = self.graph;
         let mut failures = Vec::new();
 
@@ -189,21 +215,47 @@ impl<'a> Executor<'a> {
             }
             receivers.push(inputs);
         }
+        let mut wired_outlets: Vec<Vec<Vec<Box<dyn Outlet>>>> =
+            senders.iter().map(|outputs| outputs.iter().map(|_| Vec::new()).collect()).collect();
+        for (node, output, outlet) in outlets {
+            let slot = graph.node_index(&node).and_then(|p| {
+                let (_, _, ports) = built[p].as_ref()?;
+                Some((p, ports.iter().position(|port| port.name == output)?))
+            });
+            match slot {
+                Some((p, o)) => wired_outlets[p][o].push(outlet),
+                None if graph.node_index(&node).is_some_and(|p| built[p].is_none()) => {}
+                None => failures.push(NodeStartError::UnknownOutlet {
+                    node,
+                    output,
+                    edge: outlet.edge().to_string(),
+                }),
+            }
+        }
         if !failures.is_empty() {
             return Err(StartError::Nodes(failures));
         }
 
         let mut runners = Vec::with_capacity(graph.nodes.len());
         let mut stats = Vec::with_capacity(graph.nodes.len());
-        let parts = graph.nodes.iter().zip(built).zip(senders).zip(receivers);
-        for (((node, built), outputs), inputs) in parts {
+        let parts = graph.nodes.iter().zip(built).zip(senders.into_iter().zip(wired_outlets)).zip(receivers);
+        for (((node, built), (edges, outlets)), inputs) in parts {
             // Every node was built: plan() returned above with the failures otherwise.
             let Some((operator, kind, output_ports)) = built else { continue };
+            let outputs: Vec<OutputWiring> = output_ports
+                .iter()
+                .zip(edges.into_iter().zip(outlets))
+                .map(|(port, (edges, outlets))| OutputWiring { name: port.name.to_string(), edges, outlets })
+                .collect();
             let node_stats = Arc::new(NodeStats::new(
                 &node.id,
                 &node.op,
                 kind,
                 inputs.iter().map(|i| (i.name.clone(), i.receiver.counters().clone())).collect(),
+                outputs
+                    .iter()
+                    .flat_map(|o| o.outlets.iter().map(|outlet| (outlet.edge().to_string(), outlet.counters())))
+                    .collect(),
             ));
             let interrupt = match kind {
                 OperatorKind::Source => control.stop.clone(),
@@ -446,6 +498,9 @@ pub enum NodeStartError {
     Build { node: String, op: String, error: OperatorError },
     #[error("node `{node}`: input `{input}` reads `{from}`, which no node provides")]
     MissingSource { node: String, input: String, from: String },
+    /// An edge to another process was attached to an output that does not exist.
+    #[error("edge `{edge}` leaves from `{node}.{output}`, which no node provides")]
+    UnknownOutlet { node: String, output: String, edge: String },
 }
 
 impl NodeStartError {
@@ -453,7 +508,8 @@ impl NodeStartError {
         match self {
             NodeStartError::UnknownOperator { node, .. }
             | NodeStartError::Build { node, .. }
-            | NodeStartError::MissingSource { node, .. } => node,
+            | NodeStartError::MissingSource { node, .. }
+            | NodeStartError::UnknownOutlet { node, .. } => node,
         }
     }
 }

@@ -7,8 +7,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use cellflow_api::{
-    DynOperator, EmitError, Emitter, Input, LogLevel, MessageBuf, OperatorError, OperatorKind, Outputs, PortSpec,
-    SourceState,
+    DynOperator, EmitError, Emitter, Input, LogLevel, MessageBuf, OperatorError, OperatorKind, OutputBuffer,
+    OutputMemory, Outputs, PortSpec, SourceState,
 };
 use crossbeam_channel::Select;
 
@@ -16,6 +16,7 @@ use super::StopSignal;
 use super::control::RunControl;
 use super::edge::{EdgeReceiver, EdgeSendError, EdgeSender};
 use super::events::{ErrorAction, Event, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
+use super::outlet::{Outlet, OutletError};
 use super::stats::NodeStats;
 use crate::model::ErrorPolicy;
 
@@ -72,8 +73,10 @@ impl NodeRunner {
         self.stats.mark_ended(end, self.graph_started.elapsed());
         // Dropping the runner drops this node's senders and receivers: downstream inputs close
         // (closure cascades), upstream producers learn that nobody listens here any more.
+        // Edges to other processes close the same way unless this is a stop (or a panic, which
+        // requests one before the node gets here): then their consumers see a gap, not an end.
         let NodeRunner { id, control, emitter, inputs, .. } = self;
-        drop(emitter);
+        emitter.close(!control.stop.is_raised());
         drop(inputs);
         control.emit(&Event::NodeStopped { node: id, end });
         end
@@ -252,39 +255,128 @@ fn panic_text(payload: &(dyn Any + Send)) -> String {
     }
 }
 
+/// Where one output of a node goes: in-process edges, and edges to other processes.
+pub(crate) struct OutputWiring {
+    /// The output port's name (for errors).
+    pub name: String,
+    pub edges: Vec<EdgeSender>,
+    /// In the partition's order; the first one lends the memory of a loan (see [`NodeEmitter`]).
+    pub outlets: Vec<Box<dyn Outlet>>,
+}
+
 /// The executor's [`Emitter`] for one node: fans each message out to every edge wired to the
-/// output, as clones of one `Arc`.
+/// output, as clones of one `Arc`, and to every outlet (edge to another process) wired to it.
+///
+/// Loans (`Outputs::loan`): when every consumer of the output is in another process, the loan
+/// is a sample of the output's first outlet and sending it publishes that sample (no copy);
+/// any further outlet of the output gets a copy. When the output also feeds in-process
+/// consumers, the loan is heap memory: they share it as usual and each outlet gets a copy.
 pub(crate) struct NodeEmitter {
     pub node: String,
-    /// Indexed like the operator spec's outputs; each holds the edges wired to that output.
-    pub outputs: Vec<Vec<EdgeSender>>,
+    /// Indexed like the operator spec's outputs.
+    pub outputs: Vec<OutputWiring>,
     pub stats: Arc<NodeStats>,
     pub control: Arc<RunControl>,
     /// What ends a blocked send: the stop request for a source (it is stopping anyway), the
-    /// abort for everything else (so that queues drain during the grace period).
+    /// abort for everything else (so that queues drain during the grace period). The same
+    /// signal ends a blocked send on an outlet.
     pub interrupt: StopSignal,
+}
+
+/// How one message fared on the edges and outlets of an output.
+#[derive(Default)]
+struct Delivery {
+    interrupted: bool,
+    /// The first outlet that refused the message.
+    failed: Option<EmitError>,
+}
+
+impl Delivery {
+    fn local(&mut self, edges: &[EdgeSender], message: MessageBuf, interrupt: &StopSignal) {
+        if let Some((last, others)) = edges.split_last() {
+            for edge in others {
+                self.interrupted |= edge.send(message.clone(), interrupt) == Err(EdgeSendError::Interrupted);
+            }
+            self.interrupted |= last.send(message, interrupt) == Err(EdgeSendError::Interrupted);
+        }
+    }
+
+    fn outlet(&mut self, outlet: &dyn Outlet, sent: Result<(), OutletError>) {
+        match sent {
+            Ok(()) => {}
+            Err(OutletError::Interrupted) => self.interrupted = true,
+            Err(OutletError::Failed(reason)) => {
+                self.failed.get_or_insert(EmitError::Edge { edge: outlet.edge().to_string(), reason });
+            }
+        }
+    }
+}
+
+impl NodeEmitter {
+    fn wiring(&self, output: usize) -> Result<&OutputWiring, EmitError> {
+        self.outputs.get(output).ok_or_else(|| EmitError::UnknownOutput(format!("#{output}")))
+    }
+
+    /// A consumer that has ended is not an error of this node: its edge counts the drop.
+    /// A send cut off by a stop is not counted as out, so that after a drained stop every
+    /// message counted out of a node was counted into its consumers.
+    fn settle(&self, delivery: Delivery) -> Result<(), EmitError> {
+        if delivery.interrupted {
+            return Err(EmitError::Stopping);
+        }
+        self.stats.record_output();
+        delivery.failed.map_or(Ok(()), Err)
+    }
+
+    /// Closes every outlet (see [`Outlet::close`]); in-process edges close when dropped.
+    pub fn close(self, end_of_stream: bool) {
+        for wiring in self.outputs {
+            for outlet in wiring.outlets {
+                outlet.close(end_of_stream);
+            }
+        }
+    }
 }
 
 impl Emitter for NodeEmitter {
     fn emit(&mut self, output: usize, message: MessageBuf) -> Result<(), EmitError> {
-        let Some(edges) = self.outputs.get(output) else {
-            return Err(EmitError::UnknownOutput(format!("#{output}")));
+        let wiring = self.wiring(output)?;
+        let mut delivery = Delivery::default();
+        for outlet in &wiring.outlets {
+            delivery.outlet(outlet.as_ref(), outlet.send_copy(message.bytes(), &self.interrupt));
+        }
+        delivery.local(&wiring.edges, message, &self.interrupt);
+        self.settle(delivery)
+    }
+
+    fn loan(&mut self, output: usize, len: usize) -> Result<OutputBuffer, EmitError> {
+        let wiring = self.wiring(output)?;
+        match wiring.outlets.first() {
+            Some(outlet) if wiring.edges.is_empty() => outlet.loan(len).map(OutputBuffer::lent).map_err(|e| {
+                EmitError::Loan { output: wiring.name.clone(), len, reason: format!("edge `{}`: {e}", outlet.edge()) }
+            }),
+            _ => Ok(OutputBuffer::heap(len)),
+        }
+    }
+
+    fn emit_loan(&mut self, output: usize, buffer: OutputBuffer) -> Result<(), EmitError> {
+        let memory = match buffer.into_memory() {
+            OutputMemory::Heap(heap) => return self.emit(output, heap.into_message()),
+            OutputMemory::Lent(memory) => memory,
         };
-        let mut interrupted = false;
-        if let Some((last, others)) = edges.split_last() {
-            for edge in others {
-                interrupted |= edge.send(message.clone(), &self.interrupt) == Err(EdgeSendError::Interrupted);
+        let wiring = self.wiring(output)?;
+        let mut delivery = Delivery::default();
+        // Copies first: once published, the sample belongs to its consumer.
+        if !wiring.edges.is_empty() {
+            delivery.local(&wiring.edges, MessageBuf::copy_from_slice(memory.bytes()), &self.interrupt);
+        }
+        if let Some((first, others)) = wiring.outlets.split_first() {
+            for outlet in others {
+                delivery.outlet(outlet.as_ref(), outlet.send_copy(memory.bytes(), &self.interrupt));
             }
-            interrupted |= last.send(message, &self.interrupt) == Err(EdgeSendError::Interrupted);
+            delivery.outlet(first.as_ref(), first.send_lent(memory, &self.interrupt));
         }
-        // A consumer that has ended is not an error of this node: its edge counts the drop.
-        // A send cut off by a stop is not counted as out, so that after a drained stop every
-        // message counted out of a node was counted into its consumers.
-        if interrupted {
-            return Err(EmitError::Stopping);
-        }
-        self.stats.record_output();
-        Ok(())
+        self.settle(delivery)
     }
 
     fn log(&mut self, level: LogLevel, text: String) {

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::edge::EdgeCounters;
 use super::events::NodeEnd;
+use super::outlet::{OutletCounters, OutletCounts};
 
 /// Counters of every node of one running graph, in the graph's (topological) order.
 pub struct GraphStats {
@@ -42,6 +43,8 @@ pub struct NodeStats {
     pub op: String,
     pub kind: OperatorKind,
     inputs: Vec<InputStats>,
+    /// Edges to other processes fed by this node's outputs: (edge name, counters).
+    outlets: Vec<(String, Arc<dyn OutletCounters>)>,
     messages_in: AtomicU64,
     messages_out: AtomicU64,
     errors: AtomicU64,
@@ -65,8 +68,15 @@ struct InputStats {
 const UNSET: u64 = u64::MAX;
 
 impl NodeStats {
-    pub(crate) fn new(id: &str, op: &str, kind: OperatorKind, inputs: Vec<(String, Arc<EdgeCounters>)>) -> NodeStats {
+    pub(crate) fn new(
+        id: &str,
+        op: &str,
+        kind: OperatorKind,
+        inputs: Vec<(String, Arc<EdgeCounters>)>,
+        outlets: Vec<(String, Arc<dyn OutletCounters>)>,
+    ) -> NodeStats {
         NodeStats {
+            outlets,
             id: id.to_string(),
             op: op.to_string(),
             kind,
@@ -155,6 +165,11 @@ impl NodeStats {
                     received: i.received.load(Ordering::Relaxed),
                     dropped: i.edge.dropped(),
                 })
+                .collect(),
+            outlets: self
+                .outlets
+                .iter()
+                .map(|(edge, counters)| OutletSnapshot { edge: edge.clone(), counts: counters.counts() })
                 .collect(),
             errors: self.errors.load(Ordering::Relaxed),
             last_error: self.last_error(),
@@ -257,6 +272,9 @@ pub struct NodeSnapshot {
     /// Messages the operator emitted, except sends cut off by a stop.
     pub messages_out: u64,
     pub inputs: Vec<InputSnapshot>,
+    /// Edges from this node to other processes (none in a single-process run).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub outlets: Vec<OutletSnapshot>,
     pub errors: u64,
     pub last_error: Option<String>,
     pub progress: Option<Progress>,
@@ -292,6 +310,16 @@ pub struct InputSnapshot {
     pub received: u64,
     /// Dropped on this input's edge (`drop-oldest`, or offered after this node ended).
     pub dropped: u64,
+}
+
+/// The counters of one edge from a node to another process, on the producing side.
+#[derive(Clone, Debug, Serialize)]
+pub struct OutletSnapshot {
+    /// `FROM.OUTPUT-TO.INPUT`.
+    pub edge: String,
+    /// Sent, dropped, and how many of the sent were built in loaned memory or copied.
+    #[serde(flatten)]
+    pub counts: OutletCounts,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

@@ -1,19 +1,27 @@
-//! The two operators that stand in for an edge crossing a process boundary, added by the
-//! partition ([`crate::partition`]) to each process's share of the graph: `shm/send` consumes
-//! the producer's output on the producing side, `shm/receive` emits on the consuming side.
-//! They are registered only in the registry of a group process, never in `cellflow ops`.
+//! The two ends of an edge crossing a process boundary inside a group process
+//! ([`crate::group_process`]):
+//!
+//! - [`ShmOutlet`], on the producing side, is an [`Outlet`] of the producing node's output:
+//!   the node's own thread loans samples from it (the output allocation hook) and publishes
+//!   them, so a message built in a loan crosses without a copy;
+//! - `shm/receive`, on the consuming side, is a source node the partition
+//!   ([`crate::partition`]) adds to the consumer's share: it emits what arrives, read in place.
+//!   It is registered only in the registry of a group process, never in `cellflow ops`.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use cellflow_api::{
-    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType, Params,
-    PortSpec, PortType, QueuePolicy, Registry, SourceState,
+    InitContext, LentMemory, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType,
+    Params, PortSpec, PortType, QueuePolicy, Registry, SourceState,
 };
 
-use super::{EdgeSpec, InstanceId, ShmDomain, ShmParticipant, ShmReceiver, ShmRecvError, ShmSender};
-use crate::executor::StopSignal;
+use super::{
+    EdgeSpec, InstanceId, LoanCounters, ShmDomain, ShmDomainError, ShmEdgeCounters, ShmJoinError, ShmOpenError,
+    ShmParticipant, ShmReceiver, ShmRecvError, ShmSample, ShmSendError, ShmSender,
+};
+use crate::executor::{Outlet, OutletCounters, OutletCounts, OutletError, StopSignal};
 
-pub const SEND_OP: &str = "shm/send";
 pub const RECEIVE_OP: &str = "shm/receive";
 
 /// How long one wait of `shm/receive` lasts before the executor gets control back (so that a
@@ -46,49 +54,112 @@ fn open(params: &Params, role: &str) -> Result<(ShmParticipant, String, EdgeSpec
     Ok((participant, edge, EdgeSpec::new(depth, policy).max_message_len(max_len)))
 }
 
-/// The producing side of a crossing edge: every message on `in` goes into shared memory (one
-/// copy: the producer built it in process memory).
-pub struct ShmSend {
-    /// Taken by `on_stop` when the stream ends for good.
+/// Why the producing end of a crossing edge could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum ShmOutletError {
+    #[error(transparent)]
+    Domain(#[from] ShmDomainError),
+    #[error(transparent)]
+    Join(#[from] ShmJoinError),
+    #[error(transparent)]
+    Open(#[from] ShmOpenError),
+}
+
+/// The producing end of a crossing edge, as an [`Outlet`] of the producer's output.
+pub struct ShmOutlet {
+    /// Taken by `close`; declared before the participant, so it goes first.
     sender: Option<ShmSender>,
-    /// Never raised: a `block` send ends when the consumer takes a message, or when the
-    /// supervisor ends this process after the grace period.
-    interrupt: StopSignal,
+    edge: String,
+    counters: Arc<ShmOutletCounters>,
     _participant: ShmParticipant,
 }
 
-impl Operator for ShmSend {
-    fn spec() -> OperatorSpec {
-        edge_params(
-            OperatorSpec::new(SEND_OP, OperatorKind::Sink, "sends an edge's messages to another process")
-                .input(PortSpec::new("in", PortType::Any, "the producer's output")),
-        )
-    }
-
-    fn new(params: &Params, _: &InitContext) -> Result<ShmSend, OperatorError> {
-        let (participant, edge, spec) = open(params, "send")?;
-        let mut sender = participant.sender(&edge, spec).map_err(|e| OperatorError::BadInput(e.to_string()))?;
-        // Going down with the process (a panic elsewhere in it, a stop) leaves a gap, not an end.
+impl ShmOutlet {
+    /// Opens edge `edge` of run `instance` in `domain` as process `process`'s producing end
+    /// (its own iceoryx2 node, so that dead-node cleanup removes exactly this end's resources).
+    pub fn open(
+        domain: &ShmDomain,
+        instance: &InstanceId,
+        process: &str,
+        edge: &str,
+        spec: EdgeSpec,
+    ) -> Result<ShmOutlet, ShmOutletError> {
+        let participant = domain.join(instance, &format!("{process}/send/{edge}"))?;
+        let mut sender = participant.sender(edge, spec)?;
+        // Going down with the process (a panic elsewhere in it, a stop) leaves a gap, not an end;
+        // `close` says otherwise when the producer finished.
         sender.set_end_on_drop(false);
-        Ok(ShmSend { sender: Some(sender), interrupt: StopSignal::new(), _participant: participant })
+        let counters =
+            Arc::new(ShmOutletCounters { edge: sender.counters().clone(), loans: sender.loan_counters().clone() });
+        Ok(ShmOutlet { sender: Some(sender), edge: edge.to_string(), counters, _participant: participant })
     }
 
-    fn on_input(&mut self, input: Input<'_>, _: &mut Outputs<'_>) -> Result<(), OperatorError> {
-        let Some(sender) = &self.sender else { return Ok(()) };
-        sender
-            .send_copy(input.message, &self.interrupt)
-            .map_err(|e| OperatorError::BadInput(format!("edge `{}`: {e}", sender.edge())))
+    fn sender(&self) -> Result<&ShmSender, OutletError> {
+        self.sender.as_ref().ok_or_else(|| OutletError::Failed("the edge is closed".into()))
+    }
+}
+
+fn outlet_error(error: ShmSendError) -> OutletError {
+    match error {
+        ShmSendError::Interrupted => OutletError::Interrupted,
+        other => OutletError::Failed(other.to_string()),
+    }
+}
+
+impl Outlet for ShmOutlet {
+    fn edge(&self) -> &str {
+        &self.edge
     }
 
-    /// The producer's output closed. If that is the end of its stream (not a stop of this
-    /// process), the consumer hears of it and its input closes in turn, as in-process.
-    fn on_stop(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+    fn loan(&self, len: usize) -> Result<Box<dyn LentMemory>, OutletError> {
+        let sample = self.sender()?.loan_sample(len).map_err(outlet_error)?;
+        Ok(Box::new(sample))
+    }
+
+    fn send_lent(&self, memory: Box<dyn LentMemory>, interrupt: &StopSignal) -> Result<(), OutletError> {
+        let sender = self.sender()?;
+        if !memory.as_any().is::<ShmSample>() {
+            return sender.send_copy_of(memory.bytes(), interrupt).map_err(outlet_error);
+        }
+        let sample = *memory.into_any().downcast::<ShmSample>().expect("checked to be a sample");
+        match sender.send_sample(sample, interrupt) {
+            Ok(sent) => sent.map_err(outlet_error),
+            // A sample of another edge (a loan of another port): its bytes are copied.
+            Err(foreign) => sender.send_copy_of(foreign.bytes(), interrupt).map_err(outlet_error),
+        }
+    }
+
+    fn send_copy(&self, bytes: &[u8], interrupt: &StopSignal) -> Result<(), OutletError> {
+        self.sender()?.send_copy_of(bytes, interrupt).map_err(outlet_error)
+    }
+
+    fn counters(&self) -> Arc<dyn OutletCounters> {
+        self.counters.clone()
+    }
+
+    fn close(mut self: Box<Self>, end_of_stream: bool) {
         if let Some(sender) = self.sender.take()
-            && !out.stop_requested()
+            && end_of_stream
         {
             sender.finish();
         }
-        Ok(())
+    }
+}
+
+/// The sender's two sets of counters, as one [`OutletCounters`].
+struct ShmOutletCounters {
+    edge: Arc<ShmEdgeCounters>,
+    loans: Arc<LoanCounters>,
+}
+
+impl OutletCounters for ShmOutletCounters {
+    fn counts(&self) -> OutletCounts {
+        OutletCounts {
+            sent: self.edge.sent(),
+            dropped: self.edge.dropped(),
+            loaned: self.loans.loaned(),
+            copied: self.loans.copied(),
+        }
     }
 }
 
@@ -134,7 +205,7 @@ impl Operator for ShmReceive {
     }
 }
 
-/// Adds both bridge operators to a group process's registry.
+/// Adds the `shm/receive` bridge operator to a group process's registry.
 pub fn register(registry: &mut Registry) {
-    registry.register::<ShmSend>().register::<ShmReceive>();
+    registry.register::<ShmReceive>();
 }

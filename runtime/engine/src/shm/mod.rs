@@ -41,6 +41,7 @@ pub mod bridge;
 mod counters;
 mod domain;
 mod edge_services;
+mod loan_counters;
 mod receiver;
 mod sender;
 
@@ -50,7 +51,8 @@ pub use domain::{
 };
 pub use edge_services::ShmOpenError;
 pub use receiver::{ShmReceiver, ShmRecvError};
-pub use sender::{ShmLoan, ShmSendError, ShmSender};
+pub use loan_counters::LoanCounters;
+pub use sender::{ShmLoan, ShmSample, ShmSendError, ShmSender};
 
 use cellflow_api::QueuePolicy;
 

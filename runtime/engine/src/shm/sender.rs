@@ -1,11 +1,12 @@
 //! The producing end of a shared-memory edge: loan a sample, build the message in it, send.
 
 use std::mem::MaybeUninit;
+use std::any::Any;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use cellflow_api::{MessageBuf, QueuePolicy};
+use cellflow_api::{LentMemory, MessageBuf, QueuePolicy};
 use cellflow_schemas::MessageLayout;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
@@ -18,6 +19,7 @@ use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use super::counters::ShmEdgeCounters;
 use super::domain::ShmParticipant;
 use super::edge_services::{EdgeServices, SequenceHeader, ShmOpenError};
+use super::loan_counters::{LoanCounters, SendPath};
 use super::{EdgeSpec, ShmService, event_ids};
 use crate::executor::StopSignal;
 
@@ -47,8 +49,17 @@ pub enum ShmSendError {
     Transport(String),
 }
 
+/// Tells the samples of one sender from those of another (see [`ShmSample::sender_id`]).
+static NEXT_SENDER_ID: AtomicU64 = AtomicU64::new(0);
+
+type UninitSample = SampleMutUninit<ShmService, [MaybeUninit<u8>], SequenceHeader>;
+
 /// The producing end of one shared-memory edge. One sender per edge.
+///
+/// `Send + Sync` (the thread-safe service variant, see [`ShmService`]): the executor moves it
+/// into the producing node's thread, and an [`ShmSample`] loaned from it may be held there.
 pub struct ShmSender {
+    id: u64,
     edge: String,
     publisher: Publisher<ShmService, [u8], SequenceHeader>,
     notifier: Notifier<ShmService>,
@@ -64,6 +75,7 @@ pub struct ShmSender {
     /// The interrupt of the send in progress, read by the back-pressure handler.
     interrupt: Arc<Mutex<Option<StopSignal>>>,
     counters: Arc<ShmEdgeCounters>,
+    loans: Arc<LoanCounters>,
 }
 
 impl ShmParticipant {
@@ -103,6 +115,7 @@ impl ShmParticipant {
         // The publisher exists now, so a receiver that hears this can connect to it.
         let _ = hello.notify_with_custom_event_id(EventId::new(event_ids::HELLO));
         Ok(ShmSender {
+            id: NEXT_SENDER_ID.fetch_add(1, Ordering::Relaxed),
             edge: edge.to_string(),
             publisher,
             notifier,
@@ -115,6 +128,7 @@ impl ShmParticipant {
             next_sequence: AtomicU64::new(0),
             interrupt,
             counters: Arc::default(),
+            loans: Arc::default(),
         })
     }
 }
@@ -147,6 +161,11 @@ impl ShmSender {
         &self.counters
     }
 
+    /// How many sends were built in a loaned sample and how many were copies.
+    pub fn loan_counters(&self) -> &Arc<LoanCounters> {
+        &self.loans
+    }
+
     /// Whether dropping this sender tells the receiver that the stream has ended (the default)
     /// or nothing at all. A process that goes down to be restarted should say nothing: its
     /// consumer then sees a gap, and messages again from the next life.
@@ -166,9 +185,30 @@ impl ShmSender {
 
     /// Loans a sample of exactly `len` bytes for one message.
     pub fn loan(&self, len: usize) -> Result<ShmLoan<'_>, ShmSendError> {
-        let sample =
-            self.publisher.loan_slice_uninit(len).map_err(|e| ShmSendError::Loan { len, reason: e.to_string() })?;
-        Ok(ShmLoan { sender: self, sample })
+        Ok(ShmLoan { sender: self, sample: self.loan_uninit(len)? })
+    }
+
+    /// Loans a sample of exactly `len` bytes that does not borrow the sender, so that it can
+    /// travel as an operator's [`cellflow_api::OutputBuffer`]; send it with [`ShmSender::send_sample`].
+    pub fn loan_sample(&self, len: usize) -> Result<ShmSample, ShmSendError> {
+        Ok(ShmSample::new(self.id, self.loan_uninit(len)?))
+    }
+
+    /// Sends a sample loaned from this sender. A sample of another sender is handed back
+    /// (`Err`), unsent.
+    pub fn send_sample(
+        &self,
+        sample: ShmSample,
+        interrupt: &StopSignal,
+    ) -> Result<Result<(), ShmSendError>, ShmSample> {
+        if sample.sender_id != self.id {
+            return Err(sample);
+        }
+        Ok(self.deliver(sample.sample, interrupt, SendPath::Loaned))
+    }
+
+    fn loan_uninit(&self, len: usize) -> Result<UninitSample, ShmSendError> {
+        self.publisher.loan_slice_uninit(len).map_err(|e| ShmSendError::Loan { len, reason: e.to_string() })
     }
 
     /// Builds a message of `layout` in a loaned sample (see [`MessageLayout::build_in`]) and sends it.
@@ -188,9 +228,14 @@ impl ShmSender {
     /// Sends a message that already exists in process memory: one copy into the sample. (A
     /// message built for this edge should use [`ShmSender::loan`] or [`ShmSender::send_built`].)
     pub fn send_copy(&self, message: &MessageBuf, interrupt: &StopSignal) -> Result<(), ShmSendError> {
-        let mut loan = self.loan(message.len())?;
-        loan.bytes_mut().copy_from_slice(message.bytes());
-        loan.send(interrupt)
+        self.send_copy_of(message.bytes(), interrupt)
+    }
+
+    /// [`ShmSender::send_copy`] of a message's bytes.
+    pub fn send_copy_of(&self, bytes: &[u8], interrupt: &StopSignal) -> Result<(), ShmSendError> {
+        let mut loan = self.loan(bytes.len())?;
+        loan.bytes_mut().copy_from_slice(bytes);
+        self.deliver(loan.sample, interrupt, SendPath::Copied)
     }
 
     /// True once a receiver has said it is connected to this sender.
@@ -234,11 +279,7 @@ impl ShmSender {
         }
     }
 
-    fn deliver(
-        &self,
-        sample: SampleMutUninit<ShmService, [MaybeUninit<u8>], SequenceHeader>,
-        interrupt: &StopSignal,
-    ) -> Result<(), ShmSendError> {
+    fn deliver(&self, sample: UninitSample, interrupt: &StopSignal, path: SendPath) -> Result<(), ShmSendError> {
         // `block` promises that nothing is lost: a message for a receiver not yet connected would be.
         if self.policy == QueuePolicy::Block && !self.wait_until_connected(|| !interrupt.is_raised()) {
             return Err(ShmSendError::Interrupted);
@@ -253,6 +294,7 @@ impl ShmSender {
         }
         let delivered = sample.send();
         ShmEdgeCounters::add(&self.counters.sent, 1);
+        self.loans.count(path);
         match delivered {
             Ok(0) => ShmEdgeCounters::add(&self.counters.dropped, 1),
             Ok(_) => {}
@@ -287,23 +329,64 @@ impl Drop for ShmSender {
 /// A loaned sample about to become one message. Dropping it unsent returns it to the pool.
 pub struct ShmLoan<'a> {
     sender: &'a ShmSender,
-    sample: SampleMutUninit<ShmService, [MaybeUninit<u8>], SequenceHeader>,
+    sample: UninitSample,
+}
+
+/// The bytes of a loaned sample, to write a message into.
+fn sample_bytes_mut(sample: &mut UninitSample) -> &mut [u8] {
+    let payload = sample.payload_mut();
+    // SAFETY: the payload lies in a shared-memory segment that iceoryx2 mapped from a tmpfs
+    // file: the kernel hands out zeroed pages and a reused sample holds the bytes of an
+    // earlier message, so every byte is initialised memory, and `MaybeUninit<u8>` has the
+    // layout of `u8`. The slice borrows the sample mutably, so nobody else writes it.
+    unsafe { std::slice::from_raw_parts_mut(payload.as_mut_ptr().cast::<u8>(), payload.len()) }
+}
+
+fn sample_bytes(sample: &UninitSample) -> &[u8] {
+    let payload = sample.payload();
+    // SAFETY: as in `sample_bytes_mut`; a shared borrow of the sample, so nobody writes it.
+    unsafe { std::slice::from_raw_parts(payload.as_ptr().cast::<u8>(), payload.len()) }
 }
 
 impl ShmLoan<'_> {
     /// The sample's bytes, to write the message into (8-aligned, exactly the loaned length).
     pub fn bytes_mut(&mut self) -> &mut [u8] {
-        let payload = self.sample.payload_mut();
-        // SAFETY: the payload lies in a shared-memory segment that iceoryx2 mapped from a tmpfs
-        // file: the kernel hands out zeroed pages and a reused sample holds the bytes of an
-        // earlier message, so every byte is initialised memory, and `MaybeUninit<u8>` has the
-        // layout of `u8`. The slice borrows the loan mutably, so nobody else writes it.
-        unsafe { std::slice::from_raw_parts_mut(payload.as_mut_ptr().cast::<u8>(), payload.len()) }
+        sample_bytes_mut(&mut self.sample)
     }
 
     /// Sends the message. Under `drop-oldest` this never waits; under `block` it waits for queue
     /// space, and for a consumer to be connected at all, until `interrupt` is raised.
     pub fn send(self, interrupt: &StopSignal) -> Result<(), ShmSendError> {
-        self.sender.deliver(self.sample, interrupt)
+        self.sender.deliver(self.sample, interrupt, SendPath::Loaned)
+    }
+}
+
+/// A loaned sample that does not borrow its sender ([`ShmSender::loan_sample`]): the memory an
+/// operator builds a crossing message in, as [`LentMemory`] inside an
+/// [`cellflow_api::OutputBuffer`]. Dropping it unsent returns it to the pool.
+pub struct ShmSample {
+    /// The sender it was loaned from: only that one may send it.
+    sender_id: u64,
+    sample: UninitSample,
+}
+
+impl ShmSample {
+    fn new(sender_id: u64, sample: UninitSample) -> ShmSample {
+        ShmSample { sender_id, sample }
+    }
+}
+
+impl LentMemory for ShmSample {
+    fn bytes(&self) -> &[u8] {
+        sample_bytes(&self.sample)
+    }
+    fn bytes_mut(&mut self) -> &mut [u8] {
+        sample_bytes_mut(&mut self.sample)
+    }
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn into_any(self: Box<Self>) -> Box<dyn Any + Send> {
+        self
     }
 }
