@@ -41,7 +41,9 @@ pub use control::StopHandle;
 pub use edge::{EdgeReceiver, EdgeSendError, EdgeSender, edge};
 pub use events::{ErrorAction, Event, EventSink, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
 pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError};
-pub use stats::{GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, OutletSnapshot, Progress};
+pub use stats::{
+    GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, OutletSnapshot, Progress,
+};
 pub use stop::StopSignal;
 
 use crate::model::{Graph, InputSource};
@@ -225,11 +227,7 @@ impl<'a> Executor<'a> {
             match slot {
                 Some((p, o)) => wired_outlets[p][o].push(outlet),
                 None if graph.node_index(&node).is_some_and(|p| built[p].is_none()) => {}
-                None => failures.push(NodeStartError::UnknownOutlet {
-                    node,
-                    output,
-                    edge: outlet.edge().to_string(),
-                }),
+                None => failures.push(NodeStartError::UnknownOutlet { node, output, edge: outlet.edge().to_string() }),
             }
         }
         if !failures.is_empty() {

@@ -50,8 +50,8 @@ pub use domain::{
     DEFAULT_PREFIX, InstanceId, InstanceIdError, ShmDomain, ShmDomainError, ShmJoinError, ShmParticipant, StaleCleanup,
 };
 pub use edge_services::ShmOpenError;
-pub use receiver::{ShmReceiver, ShmRecvError};
 pub use loan_counters::LoanCounters;
+pub use receiver::{ShmReceiver, ShmRecvError};
 pub use sender::{ShmLoan, ShmSample, ShmSendError, ShmSender};
 
 use cellflow_api::QueuePolicy;

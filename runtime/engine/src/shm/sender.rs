@@ -1,7 +1,7 @@
 //! The producing end of a shared-memory edge: loan a sample, build the message in it, send.
 
-use std::mem::MaybeUninit;
 use std::any::Any;
+use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
