@@ -225,8 +225,11 @@ impl Operator for Replay {
             builder = builder.with_labels();
         }
         let labels = images.labels.as_deref().map(bytemuck::cast_slice::<u16, u8>);
-        let message = builder.build_from(&images.colour, bytemuck::cast_slice(&images.depth), labels)?;
-        out.send("rgbd", message)?;
+        // Built straight into the memory the engine lends for the output: a shared-memory
+        // sample when the consumers are in other processes, so the frame crosses uncopied.
+        let mut buffer = out.loan("rgbd", builder.layout()?.total_len())?;
+        builder.build_in_from(buffer.bytes_mut(), &images.colour, bytemuck::cast_slice(&images.depth), labels)?;
+        out.send_loan("rgbd", buffer)?;
 
         self.next += 1;
         self.sent += 1;
@@ -298,6 +301,7 @@ mod tests {
         let mut recorder = RecordingEmitter::default();
         run(&mut replay, &mut recorder);
         assert_eq!(recorder.sent.len(), 4);
+        assert_eq!(recorder.sent_loaned, 4, "every frame is built in memory the engine lends");
         assert_eq!(recorder.progress.last(), Some(&(4, Some(4))));
         assert_eq!(recorder.slept, Duration::ZERO, "fps 0 never sleeps");
         assert!(recorder.log_lines()[0].contains("replaying 4 frames"), "{:?}", recorder.logs);
