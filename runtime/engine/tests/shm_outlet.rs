@@ -192,3 +192,25 @@ fn a_loan_larger_than_the_edge_carries_is_an_error_naming_the_output() {
     assert_eq!(counts(&report, "src.remote-a.in"), (0, 0, 0));
     assert_eq!(consumer.finish(), Vec::<String>::new());
 }
+
+#[test]
+fn a_sample_sent_on_an_edge_it_was_not_loaned_from_is_copied_and_counted_so() {
+    use cellflow_api::LentMemory;
+    use cellflow_engine::executor::StopSignal;
+
+    let domain = unique_domain("foreign");
+    let node = domain.join(&InstanceId::generate("foreign"), "p").expect("an iceoryx2 node");
+    let spec = EdgeSpec::new(2, QueuePolicy::DropOldest).max_message_len(1 << 12);
+    let mut rx = node.receiver("a.out-b.in", spec).expect("receiver");
+    let (own, other) = (node.sender("a.out-b.in", spec).expect("sender"), node.sender("c.out-d.in", spec).expect("s"));
+    let image = image(3, 8);
+    let mut sample = other.loan_sample(image.layout().expect("layout").total_len()).expect("a sample");
+    image.build_in(sample.bytes_mut(), |pixels| pixels.fill(4)).expect("fits");
+    own.send_sample(sample, &StopSignal::new()).expect("sent");
+    let message = rx.recv_timeout(PATIENCE).expect("a message");
+    assert_eq!(ImageView::parse(&message).expect("an image").image.bytes(), &[4; 32]);
+    assert_eq!((own.loan_counters().loaned(), own.loan_counters().copied()), (0, 1));
+    assert_eq!(other.counters().sent(), 0, "the other edge sent nothing");
+    drop((message, rx, own, other, node));
+    assert_eq!(leftover_files(&domain), Vec::<String>::new());
+}

@@ -122,11 +122,8 @@ impl Outlet for ShmOutlet {
             return sender.send_copy_of(memory.bytes(), interrupt).map_err(outlet_error);
         }
         let sample = *memory.into_any().downcast::<ShmSample>().expect("checked to be a sample");
-        match sender.send_sample(sample, interrupt) {
-            Ok(sent) => sent.map_err(outlet_error),
-            // A sample of another edge (a loan of another port): its bytes are copied.
-            Err(foreign) => sender.send_copy_of(foreign.bytes(), interrupt).map_err(outlet_error),
-        }
+        // A sample of another edge (a loan of another port) is copied by the sender.
+        sender.send_sample(sample, interrupt).map_err(outlet_error)
     }
 
     fn send_copy(&self, bytes: &[u8], interrupt: &StopSignal) -> Result<(), OutletError> {

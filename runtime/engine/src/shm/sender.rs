@@ -194,17 +194,13 @@ impl ShmSender {
         Ok(ShmSample::new(self.id, self.loan_uninit(len)?))
     }
 
-    /// Sends a sample loaned from this sender. A sample of another sender is handed back
-    /// (`Err`), unsent.
-    pub fn send_sample(
-        &self,
-        sample: ShmSample,
-        interrupt: &StopSignal,
-    ) -> Result<Result<(), ShmSendError>, ShmSample> {
+    /// Sends a sample loaned from this sender, without a copy. A sample of another sender
+    /// (another edge) cannot be published here: its bytes are copied into a sample of this one.
+    pub fn send_sample(&self, sample: ShmSample, interrupt: &StopSignal) -> Result<(), ShmSendError> {
         if sample.sender_id != self.id {
-            return Err(sample);
+            return self.send_copy_of(sample.bytes(), interrupt);
         }
-        Ok(self.deliver(sample.sample, interrupt, SendPath::Loaned))
+        self.deliver(sample.sample, interrupt, SendPath::Loaned)
     }
 
     fn loan_uninit(&self, len: usize) -> Result<UninitSample, ShmSendError> {
