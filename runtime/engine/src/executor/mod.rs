@@ -1,5 +1,5 @@
 //! The in-process executor: runs a checked [`Graph`] with one thread per node and bounded
-//! crossbeam channels of shared buffers ([`edge`]) between them.
+//! crossbeam channels of shared buffers ([`edge`](mod@edge)) between them.
 //!
 //! ```text
 //! Executor::new(&graph, &registry).grace_period(d).on_event(f).start()?  -> RunningGraph

@@ -4,19 +4,24 @@
 //! ```text
 //! ShmDomain::new(prefix)?.join(&instance, "process")?   -> ShmParticipant (one iceoryx2 node)
 //! participant.sender(edge, spec)?   -> ShmSender    loan(len) -> ShmLoan -> bytes_mut() -> send()
+//!                                                    loan_sample(len) -> ShmSample (owned) -> send_sample()
 //! participant.receiver(edge, spec)? -> ShmReceiver  recv_timeout() -> MessageBuf (in place)
 //! ```
 //!
 //! A key design decision: a message crosses a process boundary **without a copy**. The producer
-//! builds it directly in a loaned sample ([`ShmLoan::build`] writes the envelope, the section
+//! builds it directly in a loaned sample ([`ShmSender::send_built`] writes the envelope, the section
 //! table and the sections where [`cellflow_schemas::MessageLayout`] puts them); the consumer
 //! wraps the received sample as a [`cellflow_schemas::Storage`], so it becomes a
 //! [`MessageBuf`](cellflow_schemas::MessageBuf) and operators read the same borrowed views as
 //! in-process. The sample goes back to the producer's pool when the last clone of that
 //! `MessageBuf` is dropped. This needs a `Send + Sync` sample: the edges use iceoryx2's
-//! thread-safe IPC service variant ([`ShmService`]).
+//! thread-safe IPC service variant ([`ShmService`]). In a graph, the producer's operator builds
+//! the message in such a sample through the output allocation hook (`Outputs::loan`): the
+//! sender is an outlet of the producer's output ([`bridge::ShmOutlet`]) and lives in the
+//! producing node's thread, which the thread-safe variant allows (plain `ipc` ports are
+//! neither `Send` nor `Sync`). Each sender counts its loaned and copied sends ([`LoanCounters`]).
 //!
-//! Queue semantics match the in-process edge ([`crate::executor::edge`]), see [`EdgeSpec`]:
+//! Queue semantics match the in-process edge ([`crate::executor::edge`](mod@crate::executor::edge)), see [`EdgeSpec`]:
 //!
 //! - **drop-oldest** ↔ a subscriber buffer of `depth` samples with iceoryx2's *safe overflow*:
 //!   a slow subscriber keeps the `depth` newest messages, the publisher never waits, and the
@@ -57,7 +62,8 @@ pub use sender::{ShmLoan, ShmSample, ShmSendError, ShmSender};
 use cellflow_api::QueuePolicy;
 
 /// The iceoryx2 service variant of every edge: IPC, with thread-safe ports and samples, so a
-/// received sample can live inside a `MessageBuf` that any thread may hold.
+/// received sample can live inside a `MessageBuf` that any thread may hold, and a sender (with
+/// the samples it lends) can move into the producing node's thread.
 pub type ShmService = iceoryx2::service::ipc_threadsafe::Service;
 
 /// How many messages a consumer may hold on to beyond its queue depth (an operator keeping the
