@@ -1,21 +1,37 @@
-//! Integration time per 640×480 frame, memory per voxel and mesh accuracy on a synthetic room.
+//! Integration time per 640×480 frame, memory per voxel and mesh accuracy, on a synthetic room
+//! or on any TUM-layout sequence (so Open3D can be timed on the very same frames).
 //!
-//! `cargo run --release -p cellflow-recon --example tsdf_bench -- [threads] [frames]`
+//! ```text
+//! cargo run --release -p cellflow-recon --example tsdf_bench -- [OPTIONS]
+//!   --threads N        rayon threads (default 1)
+//!   --frames N         synthetic room frames (default 30)
+//!   --voxel M          voxel edge in metres; repeatable (default 0.01 and 3/512)
+//!   --no-labels        integrate without label images
+//!   --write-tum DIR    write the synthetic room as a TUM sequence (depth16, 5000/m) and exit
+//!   --tum DIR          integrate this TUM sequence (groundtruth.txt poses, intrinsics.json,
+//!                      depth16 at 5000/m, labels/ when present) instead of the room
+//!   --json             one JSON object per voxel size instead of the Markdown table
+//! ```
 //!
 //! The room (4 × 4 × 2.6 m, with boxes and spheres) is ray-cast from a camera turning on a
 //! circle at TUM intrinsics; depth, colour and labels are exact (ground-truth poses, no noise).
-//! Prints, for voxel sizes 0.01 m and 3/512 m: integration time per frame, blocks, bytes per
-//! voxel, heap bytes, meshing time, and mesh accuracy / completeness against the analytic room.
+//! For the room, mesh accuracy / completeness against the analytic surfaces is printed too.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
 
+use std::path::PathBuf;
 use std::time::Instant;
 
-use cellflow_recon::{TsdfOptions, write_ply};
+use cellflow_camera::intrinsics::read_intrinsics_json;
+use cellflow_camera::tum::{TumFrameData, TumOptions, TumSequence, TumWriter};
+use cellflow_recon::{ColourPixels, DepthPixels, Observation, TsdfOptions, write_ply};
 use cellflow_schemas::Intrinsics;
 use common::{Object, Scene, Shape, VertexGrid, look_at, vertex};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
+
+/// TUM depth units per metre.
+const TUM_DEPTH_SCALE: f64 = 5000.0;
 
 fn room() -> Scene {
     let plane = |point: [f64; 3], normal: [f64; 3], label, colour| Object {
@@ -53,60 +69,249 @@ fn room() -> Scene {
     }
 }
 
-fn main() {
-    let mut args = std::env::args().skip(1);
-    let threads: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(0);
-    let frames: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(30);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
-    let threads = pool.current_num_threads();
+struct Args {
+    threads: usize,
+    frames: usize,
+    voxels: Vec<f64>,
+    labels: bool,
+    write_tum: Option<PathBuf>,
+    tum: Option<PathBuf>,
+    json: bool,
+}
 
-    let scene = room();
-    let camera = Intrinsics::TUM_DEFAULT;
+fn parse_args() -> Result<Args, String> {
+    let mut a =
+        Args { threads: 1, frames: 30, voxels: Vec::new(), labels: true, write_tum: None, tum: None, json: false };
+    let mut args = std::env::args().skip(1);
+    while let Some(arg) = args.next() {
+        let mut value = |name: &str| args.next().ok_or(format!("{name} needs a value"));
+        match arg.as_str() {
+            "--threads" => a.threads = value("--threads")?.parse().map_err(|e| format!("--threads: {e}"))?,
+            "--frames" => a.frames = value("--frames")?.parse().map_err(|e| format!("--frames: {e}"))?,
+            "--voxel" => a.voxels.push(value("--voxel")?.parse().map_err(|e| format!("--voxel: {e}"))?),
+            "--no-labels" => a.labels = false,
+            "--write-tum" => a.write_tum = Some(value("--write-tum")?.into()),
+            "--tum" => a.tum = Some(value("--tum")?.into()),
+            "--json" => a.json = true,
+            other => return Err(format!("unknown argument {other}")),
+        }
+    }
+    if a.voxels.is_empty() {
+        a.voxels = vec![0.01, 3.0 / 512.0];
+    }
+    Ok(a)
+}
+
+/// Frames to integrate, owning their pixels, in the form the sequence gives them.
+struct Frame {
+    intrinsics: Intrinsics,
+    world_from_camera: Isometry3<f64>,
+    depth: Depth,
+    colour: Vec<[u8; 3]>,
+    labels: Option<Vec<u16>>,
+}
+
+enum Depth {
+    Metres(Vec<f32>),
+    Tum(Vec<u16>),
+}
+
+impl Frame {
+    fn observation(&self, labels: bool) -> Observation<'_> {
+        Observation {
+            intrinsics: self.intrinsics,
+            world_from_camera: self.world_from_camera,
+            depth: match &self.depth {
+                Depth::Metres(d) => DepthPixels::Metres(d),
+                Depth::Tum(d) => DepthPixels::Units { pixels: d, units_per_metre: TUM_DEPTH_SCALE },
+            },
+            colour: Some(ColourPixels::Rgb8(&self.colour)),
+            labels: if labels { self.labels.as_deref() } else { None },
+        }
+    }
+}
+
+fn room_poses(frames: usize) -> Vec<Isometry3<f64>> {
     let centre = Point3::new(2.0, 2.0, 1.3);
-    let poses: Vec<_> = (0..frames)
+    (0..frames)
         .map(|i| {
             let a = std::f64::consts::TAU * i as f64 / frames as f64;
             let eye = centre + Vector3::new(0.4 * a.cos(), 0.4 * a.sin(), 0.1 * (3.0 * a).sin());
             look_at(eye, eye + Vector3::new(a.cos(), a.sin(), -0.35))
         })
-        .collect();
-    let t = Instant::now();
-    let rendered: Vec<_> = poses.iter().map(|p| scene.render(camera, *p)).collect();
-    eprintln!("rendered {frames} frames of {}x{} in {:.1} s", camera.width, camera.height, t.elapsed().as_secs_f64());
-    let surface: Vec<Point3<f64>> = rendered.iter().flat_map(|f| f.surface_points(7, 10, 2.9)).collect();
+        .collect()
+}
 
-    println!("threads {threads}, frames {frames}, camera 640x480, truncation 0.04 m, depth 0.3-3 m, with labels");
-    println!(
-        "| voxel (m) | integrate ms/frame (mean) | max | blocks | voxels | B/voxel | heap MB | mesh s | triangles | accuracy mm (mean / p99) | completeness mm (mean) |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    for voxel in [0.01, 3.0 / 512.0] {
+fn write_tum(frames: &[common::Frame], dir: &PathBuf) -> Result<(), String> {
+    let mut writer = TumWriter::create(dir).map_err(|e| e.to_string())?;
+    for (i, f) in frames.iter().enumerate() {
+        let k = f.intrinsics;
+        let depth: Vec<u16> =
+            f.depth
+                .iter()
+                .map(|&d| {
+                    if d > 0.0 && d.is_finite() { (d as f64 * TUM_DEPTH_SCALE).round().min(65535.0) as u16 } else { 0 }
+                })
+                .collect();
+        let stamp = 1_000_000_000 + i as u64 * 33_333_333;
+        writer
+            .write_frame(&TumFrameData {
+                rgb_stamp_ns: stamp,
+                depth_stamp_ns: stamp,
+                width: k.width,
+                height: k.height,
+                colour: bytemuck::cast_slice(&f.colour),
+                depth: &depth,
+                labels: Some(&f.labels),
+                world_from_camera: Some(f.world_from_camera),
+            })
+            .map_err(|e| e.to_string())?;
+        if i == 0 {
+            writer.write_intrinsics(&k).map_err(|e| e.to_string())?;
+        }
+    }
+    writer.finish().map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+fn read_tum(dir: &PathBuf) -> Result<Vec<Frame>, String> {
+    let sequence = TumSequence::open(dir, &TumOptions::default()).map_err(|e| e.to_string())?;
+    let file = sequence.intrinsics_file().ok_or(format!("{}: no intrinsics.json", dir.display()))?;
+    let intrinsics = read_intrinsics_json(&file).map_err(|e| e.to_string())?;
+    let mut frames = Vec::new();
+    for frame in sequence.frames() {
+        let Some(pose) = frame.world_from_camera else {
+            eprintln!("{}: no ground-truth pose, skipped", frame.rgb.display());
+            continue;
+        };
+        let images =
+            TumSequence::read_images(frame, Some((intrinsics.width, intrinsics.height))).map_err(|e| e.to_string())?;
+        frames.push(Frame {
+            intrinsics,
+            world_from_camera: pose,
+            depth: Depth::Tum(images.depth),
+            colour: bytemuck::cast_slice(&images.colour).to_vec(),
+            labels: images.labels,
+        });
+    }
+    Ok(frames)
+}
+
+fn peak_rss_kb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let line = status.lines().find(|l| l.starts_with("VmHWM")).unwrap_or("");
+    line.split_whitespace().nth(1).and_then(|v| v.parse().ok()).unwrap_or(0)
+}
+
+fn main() -> std::process::ExitCode {
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("tsdf_bench: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(args.threads).build().expect("a thread pool");
+    let threads = pool.current_num_threads();
+
+    let scene = room();
+    let (frames, rendered) = match &args.tum {
+        Some(dir) => match read_tum(dir) {
+            Ok(frames) => (frames, Vec::new()),
+            Err(e) => {
+                eprintln!("tsdf_bench: {e}");
+                return std::process::ExitCode::FAILURE;
+            }
+        },
+        None => {
+            let t = Instant::now();
+            let camera = Intrinsics::TUM_DEFAULT;
+            let rendered: Vec<_> = room_poses(args.frames).iter().map(|p| scene.render(camera, *p)).collect();
+            eprintln!("rendered {} frames of 640x480 in {:.1} s", args.frames, t.elapsed().as_secs_f64());
+            if let Some(dir) = &args.write_tum {
+                if let Err(e) = write_tum(&rendered, dir) {
+                    eprintln!("tsdf_bench: {e}");
+                    return std::process::ExitCode::FAILURE;
+                }
+                eprintln!("wrote {}", dir.display());
+                return std::process::ExitCode::SUCCESS;
+            }
+            let frames = rendered
+                .iter()
+                .map(|f| Frame {
+                    intrinsics: f.intrinsics,
+                    world_from_camera: f.world_from_camera,
+                    depth: Depth::Metres(f.depth.clone()),
+                    colour: f.colour.clone(),
+                    labels: Some(f.labels.clone()),
+                })
+                .collect();
+            (frames, rendered)
+        }
+    };
+    let surface: Vec<Point3<f64>> = rendered.iter().flat_map(|f| f.surface_points(7, 10, 2.9)).collect();
+    let rss_before_kb = peak_rss_kb();
+
+    let source = args.tum.as_ref().map_or("synthetic room".to_string(), |d| d.display().to_string());
+    if !args.json {
+        println!(
+            "{source}: threads {threads}, frames {}, truncation 0.04 m, depth 0.3-3 m, labels {}",
+            frames.len(),
+            args.labels
+        );
+        println!(
+            "| voxel (m) | integrate ms/frame (mean) | median | max | blocks | voxels | B/voxel | heap MB | mesh s | triangles | accuracy mm (mean / p99) | completeness mm (mean) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    }
+    for &voxel in &args.voxels {
         let mut tsdf =
             TsdfOptions::new().voxel_size(voxel).truncation(0.04).depth_range(0.3, 3.0).build().expect("options");
         let mut times = Vec::new();
         pool.install(|| {
-            for frame in &rendered {
+            for frame in &frames {
                 let t = Instant::now();
-                tsdf.integrate(&frame.observation(true)).expect("a clean synthetic frame integrates");
+                if let Err(e) = tsdf.integrate(&frame.observation(args.labels)) {
+                    eprintln!("frame skipped: {e}");
+                }
                 times.push(t.elapsed().as_secs_f64() * 1000.0);
             }
         });
+        let mean = times.iter().sum::<f64>() / times.len().max(1) as f64;
+        let max = times.iter().cloned().fold(0.0, f64::max);
+        let mut sorted = times.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+        // Open3D's `extract_voxel_point_cloud` criterion, so the counts compare.
+        let near_surface = tsdf.voxels().filter(|(_, v)| v.weight > 0 && v.tsdf.abs() < 0.98).count();
+        if args.json {
+            println!(
+                "{{\"tool\": \"cellflow\", \"voxel\": {voxel}, \"threads\": {threads}, \"frames\": {}, \"ms_per_frame\": {mean:.3}, \"ms_median\": {median:.3}, \"ms_max\": {max:.3}, \"blocks\": {}, \"voxels\": {}, \"near_surface_voxels\": {near_surface}, \"heap_bytes\": {}, \"bytes_per_voxel\": {:.3}, \"peak_rss_kb\": {}, \"rss_before_kb\": {rss_before_kb}}}",
+                frames.len(),
+                tsdf.block_count(),
+                tsdf.voxel_count(),
+                tsdf.memory_bytes(),
+                tsdf.bytes_per_voxel(),
+                peak_rss_kb(),
+            );
+            continue;
+        }
         let t = Instant::now();
         let mesh = pool.install(|| tsdf.extract_mesh());
         let mesh_s = t.elapsed().as_secs_f64();
-
-        let mut errors: Vec<f64> = mesh.vertices.iter().map(|v| scene.distance(&vertex(v)).abs() * 1000.0).collect();
-        errors.sort_by(f64::total_cmp);
-        let accuracy = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
-        let p99 = errors.get(errors.len() * 99 / 100).copied().unwrap_or(f64::NAN);
-        let grid = VertexGrid::new(&mesh, voxel);
-        let completeness =
-            surface.iter().map(|p| grid.distance(p).min(voxel) * 1000.0).sum::<f64>() / surface.len().max(1) as f64;
-
-        let mean = times.iter().sum::<f64>() / times.len() as f64;
-        let max = times.iter().cloned().fold(0.0, f64::max);
+        let (mut accuracy, mut p99, mut completeness) = (f64::NAN, f64::NAN, f64::NAN);
+        if !rendered.is_empty() {
+            let mut errors: Vec<f64> =
+                mesh.vertices.iter().map(|v| scene.distance(&vertex(v)).abs() * 1000.0).collect();
+            errors.sort_by(f64::total_cmp);
+            accuracy = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+            p99 = errors.get(errors.len() * 99 / 100).copied().unwrap_or(f64::NAN);
+            let grid = VertexGrid::new(&mesh, voxel);
+            completeness =
+                surface.iter().map(|p| grid.distance(p).min(voxel) * 1000.0).sum::<f64>() / surface.len().max(1) as f64;
+        }
         println!(
-            "| {voxel:.5} | {mean:.1} | {max:.1} | {} | {} | {:.2} | {:.0} | {mesh_s:.2} | {} | {accuracy:.2} / {p99:.2} | {completeness:.2} |",
+            "| {voxel:.5} | {mean:.1} | {median:.1} | {max:.1} | {} | {} | {:.2} | {:.0} | {mesh_s:.2} | {} | {accuracy:.2} / {p99:.2} | {completeness:.2} |",
             tsdf.block_count(),
             tsdf.voxel_count(),
             tsdf.bytes_per_voxel(),
@@ -120,9 +325,8 @@ fn main() {
             }
         }
     }
-    if let Ok(status) = std::fs::read_to_string("/proc/self/status") {
-        for line in status.lines().filter(|l| l.starts_with("VmHWM") || l.starts_with("VmRSS")) {
-            println!("{line}");
-        }
+    if !args.json {
+        println!("peak RSS {} kB (before integrating: {rss_before_kb} kB)", peak_rss_kb());
     }
+    std::process::ExitCode::SUCCESS
 }
