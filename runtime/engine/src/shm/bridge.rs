@@ -40,14 +40,16 @@ fn edge_params(spec: OperatorSpec) -> OperatorSpec {
         .param(ParamSpec::required("max_message_len", ParamType::Int { min: Some(64), max: None }, "bytes"))
 }
 
-/// Opens this process's iceoryx2 node for one bridge and the edge's spec, from the parameters.
-fn open(params: &Params, role: &str) -> Result<(ShmParticipant, String, EdgeSpec), OperatorError> {
+/// Opens this process's iceoryx2 node for one receiving bridge and the edge's spec, from the
+/// parameters.
+fn open_receiving(params: &Params) -> Result<(ShmParticipant, String, EdgeSpec), OperatorError> {
     let bad = |e: String| OperatorError::BadInput(e);
     let domain = ShmDomain::new(params.str("prefix")?).map_err(|e| bad(e.to_string()))?;
     let instance = InstanceId::parse(params.str("instance")?).map_err(|e| bad(e.to_string()))?;
     let edge = params.str("edge")?.to_string();
-    let participant =
-        domain.join(&instance, &format!("{}/{role}/{edge}", params.str("process")?)).map_err(|e| bad(e.to_string()))?;
+    let participant = domain
+        .join(&instance, &format!("{}/receive/{edge}", params.str("process")?))
+        .map_err(|e| bad(e.to_string()))?;
     let policy = QueuePolicy::parse(params.str("policy")?).unwrap_or(QueuePolicy::Block);
     let depth = usize::try_from(params.i64("depth")?).unwrap_or(1);
     let max_len = usize::try_from(params.i64("max_message_len")?).unwrap_or(super::DEFAULT_MAX_MESSAGE_LEN);
@@ -177,7 +179,7 @@ impl Operator for ShmReceive {
     }
 
     fn new(params: &Params, _: &InitContext) -> Result<ShmReceive, OperatorError> {
-        let (participant, edge, spec) = open(params, "receive")?;
+        let (participant, edge, spec) = open_receiving(params)?;
         let receiver = participant.receiver(&edge, spec).map_err(|e| OperatorError::BadInput(e.to_string()))?;
         Ok(ShmReceive { receiver, _participant: participant })
     }
