@@ -7,7 +7,10 @@
 //!
 //! **Architecture invariant:** this crate knows nothing about graphs, threads, channels or
 //! processes. The engine implements [`Emitter`]; operators only see [`Outputs`]. That is what
-//! lets the same operator run in-process or in another process behind shared memory.
+//! lets the same operator run in-process or in another process behind shared memory. An
+//! operator that builds large messages asks for their memory first ([`Outputs::loan`], see
+//! [`OutputBuffer`]), so that the engine can lend it shared memory when the output leaves the
+//! process.
 
 mod error;
 pub mod harness;
