@@ -45,6 +45,11 @@ pub struct OdometryOptions {
     /// The smallest eigenvalue of the Jacobi-scaled `JᵀJ` below which some motion is not
     /// observable (a blank wall constrains only 3 of 6 degrees of freedom).
     pub min_conditioning: f64,
+    /// Also estimate the motion the other way round (target as source) and compare: see
+    /// [`estimate_motion`]. Costs a second estimate; off = Open3D's one-way odometry.
+    pub check_inverse: bool,
+    /// How far the two directions may disagree (m, degrees) and still count as one motion.
+    pub inverse_tolerance: (f64, f64),
 }
 
 impl Default for OdometryOptions {
@@ -58,6 +63,8 @@ impl Default for OdometryOptions {
             min_correspondences: 100,
             convergence: 1e-5,
             min_conditioning: 1e-6,
+            check_inverse: true,
+            inverse_tolerance: (0.02, 1.0),
         }
     }
 }
@@ -91,6 +98,10 @@ impl OdometryOptions {
         }
         if !(self.min_conditioning.is_finite() && self.min_conditioning >= 0.0) {
             return bad("min_conditioning", "must be non-negative");
+        }
+        let (metres, degrees) = self.inverse_tolerance;
+        if !(metres.is_finite() && metres > 0.0 && degrees.is_finite() && degrees > 0.0) {
+            return bad("inverse_tolerance", "needs a positive distance and angle");
         }
         Ok(())
     }
@@ -163,6 +174,12 @@ pub enum OdometryFailure {
     /// The iteration produced a non-finite motion.
     #[error("Gauss-Newton diverged to a non-finite motion")]
     NonFinite,
+    /// Estimated both ways round, the two motions disagree and neither fits clearly better:
+    /// at least one of them is a local minimum and there is no telling which.
+    #[error(
+        "the two directions disagree by {translation:.3} m and {rotation_deg:.2}° with residual costs {cost:.3e} and {inverse_cost:.3e}"
+    )]
+    Inconsistent { translation: f64, rotation_deg: f64, cost: f64, inverse_cost: f64 },
 }
 
 /// The outcome of [`estimate_motion`].
@@ -183,6 +200,12 @@ pub struct OdometryResult {
     pub iterations: usize,
     /// The smallest eigenvalue of Jacobi-scaled `JᵀJ` at the end (1 = perfectly conditioned).
     pub conditioning: f64,
+    /// Mean weighted squared residual `(1 − λ) r_I² + λ r_D²` per correspondence at full
+    /// resolution: what Gauss–Newton minimises, comparable between two estimates of one pair.
+    pub cost: f64,
+    /// With [`OdometryOptions::check_inverse`]: how far the estimate made the other way round
+    /// lies from this one (m, degrees), whichever of the two was kept.
+    pub inverse_disagreement: Option<(f64, f64)>,
     pub failure: Option<OdometryFailure>,
 }
 
@@ -194,7 +217,72 @@ impl OdometryResult {
 
 /// Estimates the rigid motion `target_from_source` between two frames, starting from `initial`
 /// (identity for consecutive frames), coarse to fine.
+///
+/// With [`OdometryOptions::check_inverse`] (the default) the motion is also estimated the other
+/// way round, `source_from_target` from `initial⁻¹`. Why: Gauss–Newton from the identity can
+/// settle in a local minimum that still passes the fitness test. On `graphs/data/tum_tiny`'s
+/// first pair, older → newer, the coarsest level (40×30, where the depth masks leave only
+/// ~120 correspondences) took a first step of 19 cm for a 6.7 cm motion and then slid into a
+/// 15° roll about the optical axis; fitness 0.47 against 0.54 for the true motion, so the
+/// fitness check could not tell. The reverse direction samples the other image and its masks
+/// and lands on the true motion. Two estimates that agree (within `inverse_tolerance`) are
+/// one motion; when they disagree, the one with the clearly lower residual cost (what Gauss–
+/// Newton minimises, per correspondence, at full resolution, at least 20 % lower) is kept, and
+/// when neither is clearly lower the pair is an [`OdometryFailure::Inconsistent`] failure.
 pub fn estimate_motion(
+    source: &OdometryFrame,
+    target: &OdometryFrame,
+    initial: &Isometry3<f64>,
+    options: &OdometryOptions,
+) -> Result<OdometryResult, OdometryError> {
+    let forward = estimate_one_way(source, target, initial, options)?;
+    if !options.check_inverse || forward.failure.is_some() {
+        return Ok(forward);
+    }
+    let backward = estimate_one_way(target, source, &initial.inverse(), options)?;
+    if backward.failure.is_some() {
+        // The reverse could not be made (e.g. the target's overlap is below the fitness bar
+        // seen from its side): nothing to compare; the forward estimate stands on its own checks.
+        return Ok(forward);
+    }
+    let gap = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+        let d = a.inverse() * b;
+        (d.translation.vector.norm(), d.rotation.angle().to_degrees())
+    };
+    let (metres, degrees) = options.inverse_tolerance;
+    let agree = |(t, r): (f64, f64)| t <= metres && r <= degrees;
+    let disagreement = gap(&forward.target_from_source, &backward.target_from_source.inverse());
+    if agree(disagreement) {
+        return Ok(OdometryResult { inverse_disagreement: Some(disagreement), ..forward });
+    }
+    // Compare both in the forward direction: the backward estimate inverted, refined by the
+    // finest level only so its cost is measured at a minimum of the forward objective.
+    let fine =
+        OdometryOptions { iterations: vec![options.iterations[options.iterations.len() - 1]], ..options.clone() };
+    let alternative = estimate_one_way(source, target, &backward.target_from_source.inverse(), &fine)?;
+    if agree(gap(&forward.target_from_source, &alternative.target_from_source)) {
+        // The backward estimate is no minimum of the forward objective: it slides to ours.
+        return Ok(OdometryResult { inverse_disagreement: Some(disagreement), ..forward });
+    }
+    let clearly_lower = |a: &OdometryResult, b: &OdometryResult| a.failure.is_none() && a.cost < 0.8 * b.cost;
+    let kept = if clearly_lower(&forward, &alternative) {
+        forward
+    } else if clearly_lower(&alternative, &forward) {
+        OdometryResult { iterations: forward.iterations + backward.iterations + alternative.iterations, ..alternative }
+    } else {
+        let failure = OdometryFailure::Inconsistent {
+            translation: disagreement.0,
+            rotation_deg: disagreement.1,
+            cost: forward.cost,
+            inverse_cost: alternative.cost,
+        };
+        OdometryResult { target_from_source: *initial, failure: Some(failure), ..forward }
+    };
+    Ok(OdometryResult { inverse_disagreement: Some(disagreement), ..kept })
+}
+
+/// One Gauss–Newton estimate of `target_from_source`, coarse to fine.
+fn estimate_one_way(
     source: &OdometryFrame,
     target: &OdometryFrame,
     initial: &Isometry3<f64>,
@@ -219,6 +307,8 @@ pub fn estimate_motion(
         converged: false,
         iterations: 0,
         conditioning: 0.0,
+        cost: 0.0,
+        inverse_disagreement: None,
         failure: Some(failure),
     };
     if source.pyramid.valid_depth == 0 {
@@ -288,6 +378,14 @@ pub fn estimate_motion(
         converged,
         iterations,
         conditioning,
+        cost: if n > 0 {
+            ((1.0 - hybrid_term::LAMBDA_DEPTH) * system.intensity_squared
+                + hybrid_term::LAMBDA_DEPTH * system.depth_squared)
+                / n as f64
+        } else {
+            0.0
+        },
+        inverse_disagreement: None,
         failure,
     })
 }

@@ -166,3 +166,122 @@ fn both_directions_of_a_large_step_agree() {
     eprintln!("newer->older {e1:?}, older->newer {e2:?}");
     assert!(e1.0 < 0.003 && e2.0 < 0.003, "{e1:?} {e2:?}");
 }
+
+/// The frames of a TUM-layout sequence: images, intrinsics and ground truth.
+struct RecordedFrame {
+    intrinsics: cellflow_schemas::Intrinsics,
+    colour: Vec<[u8; 3]>,
+    depth: Vec<u16>,
+    world_from_camera: Isometry3<f64>,
+}
+
+impl RecordedFrame {
+    fn odometry_frame(&self) -> OdometryFrame {
+        let observation = crate::Observation {
+            intrinsics: self.intrinsics,
+            world_from_camera: Isometry3::identity(),
+            depth: crate::DepthPixels::Units { pixels: &self.depth, units_per_metre: DEPTH_SCALE },
+            colour: Some(crate::ColourPixels::Rgb8(&self.colour)),
+            labels: None,
+        };
+        OdometryFrame::new(&observation, &OdometryOptions::default()).expect("valid frame")
+    }
+}
+
+fn recorded_sequence(root: &std::path::Path) -> Vec<RecordedFrame> {
+    use cellflow_camera::tum::{TumOptions, TumSequence};
+    let sequence = TumSequence::open(root, &TumOptions::default()).expect("sequence opens");
+    let intrinsics = cellflow_camera::intrinsics::read_intrinsics_json(&root.join("intrinsics.json")).unwrap();
+    sequence
+        .frames()
+        .iter()
+        .map(|f| {
+            let images = TumSequence::read_images(f, None).expect("images decode");
+            RecordedFrame {
+                intrinsics,
+                colour: images.colour.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+                depth: images.depth,
+                world_from_camera: f.world_from_camera.expect("ground truth"),
+            }
+        })
+        .collect()
+}
+
+fn repo_data(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../graphs/data").join(name)
+}
+
+/// `older_from_newer` estimated both ways round: newer as source, and older as source inverted.
+fn both_ways(older: &OdometryFrame, newer: &OdometryFrame, options: &OdometryOptions) -> [OdometryResult; 2] {
+    let newer_to_older = estimate_motion(newer, older, &Isometry3::identity(), options).expect("same cameras");
+    let older_to_newer = estimate_motion(older, newer, &Isometry3::identity(), options).expect("same cameras");
+    [newer_to_older, older_to_newer]
+}
+
+#[test]
+fn both_directions_agree_on_every_pair_of_the_bundled_tum_sample() {
+    let frames = recorded_sequence(&repo_data("tum_tiny"));
+    let prepared: Vec<OdometryFrame> = frames.iter().map(RecordedFrame::odometry_frame).collect();
+    let options = OdometryOptions::default();
+    for i in 0..frames.len() - 1 {
+        let truth = frames[i].world_from_camera.inverse() * frames[i + 1].world_from_camera;
+        let [a, b] = both_ways(&prepared[i], &prepared[i + 1], &options);
+        assert!(a.is_success() && b.is_success(), "pair {i}: {a:?} {b:?}");
+        let (e1, e2) = (pose_error(&truth, &a.target_from_source), pose_error(&truth, &b.target_from_source.inverse()));
+        let between = pose_error(&a.target_from_source, &b.target_from_source.inverse());
+        eprintln!("tum_tiny pair {i}: newer->older {e1:?}, older->newer {e2:?}, between {between:?}");
+        // 6.7 cm and 1.1° a frame on noisy 160×120 depth.
+        assert!(e1.0 < 0.005 && e1.1 < 0.3 && e2.0 < 0.005 && e2.1 < 0.3, "pair {i}: {e1:?} {e2:?}");
+        assert!(between.0 < 0.005 && between.1 < 0.5, "pair {i}: the directions disagree by {between:?}");
+    }
+}
+
+/// The recorded failure: on tum_tiny's first pair, one-way Gauss–Newton from the older frame
+/// converges to a wrong motion that passes the fitness check; the inverse check finds it.
+#[test]
+fn the_inverse_check_catches_the_one_way_local_minimum_of_tum_tiny() {
+    let frames = recorded_sequence(&repo_data("tum_tiny"));
+    let (older, newer) = (frames[0].odometry_frame(), frames[1].odometry_frame());
+    let truth = frames[0].world_from_camera.inverse() * frames[1].world_from_camera;
+    let one_way = OdometryOptions { check_inverse: false, ..OdometryOptions::default() };
+    let wrong = estimate_motion(&older, &newer, &Isometry3::identity(), &one_way).unwrap();
+    let wrong_error = pose_error(&truth, &wrong.target_from_source.inverse());
+    eprintln!("one way: {wrong_error:?} {wrong:?}");
+    assert!(wrong.is_success() && wrong_error.0 > 0.05, "the local minimum is no longer reached: {wrong:?}");
+    let checked = estimate_motion(&older, &newer, &Isometry3::identity(), &OdometryOptions::default()).unwrap();
+    let error = pose_error(&truth, &checked.target_from_source.inverse());
+    let (t, r) = checked.inverse_disagreement.expect("both directions were estimated");
+    eprintln!("checked: {error:?} {checked:?}");
+    assert!(t > 0.05 && r > 5.0, "the two directions disagreed: {checked:?}");
+    assert!(checked.is_success() && error.0 < 0.005, "{error:?} {checked:?}");
+    assert!(checked.cost < 0.8 * wrong.cost, "the kept motion fits clearly better: {checked:?} {wrong:?}");
+}
+
+/// Two consecutive frames of the bundled cell's path (graphs/data/cell_small: 100 frames a
+/// turn, 3.6° a frame, sensor noise on), rendered by camera/sim.
+#[test]
+fn both_directions_agree_on_simulated_cell_pairs() {
+    use cellflow_camera::sim::Scene;
+    let mut scene = Scene::load(&repo_data("../scenes/cell.yaml")).unwrap().with_image_size(160, 120);
+    scene.frames = 100;
+    let poses = scene.trajectory();
+    let options = OdometryOptions::default();
+    for i in [0, 73] {
+        let [older, newer] = [i, i + 1].map(|j| {
+            let f = scene.frame(j, &poses[j]);
+            RecordedFrame {
+                intrinsics: scene.intrinsics,
+                colour: f.colour.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+                depth: f.depth,
+                world_from_camera: f.world_from_camera,
+            }
+            .odometry_frame()
+        });
+        let truth = poses[i].inverse() * poses[i + 1];
+        let [a, b] = both_ways(&older, &newer, &options);
+        assert!(a.is_success() && b.is_success(), "pair {i}: {a:?} {b:?}");
+        let (e1, e2) = (pose_error(&truth, &a.target_from_source), pose_error(&truth, &b.target_from_source.inverse()));
+        eprintln!("cell pair {i}: newer->older {e1:?}, older->newer {e2:?}");
+        assert!(e1.0 < 0.01 && e1.1 < 0.5 && e2.0 < 0.01 && e2.1 < 0.5, "pair {i}: {e1:?} {e2:?}");
+    }
+}
