@@ -1,8 +1,9 @@
-# Chapter 4 reconstruction (§4.2.1–4.2.2): an RGB-D sequence in the TUM layout → semantic TSDF
-# (eqs. 4.4–4.9, labels from the sequence's labels/ folder when present) → mesh → object
-# centres and the robot's obstacle map, all written to one folder:
+# Chapter 4 reconstruction (§4.2.1–4.2.2): an RGB-D sequence in the TUM layout → camera poses
+# estimated by the fragment pipeline (RGB-D odometry, keyframe loop closures, multiway pose
+# graph) → semantic TSDF (eqs. 4.4–4.9, labels from the sequence's labels/ folder when present)
+# → mesh → object centres and the robot's obstacle map, all written to one folder:
 #   mesh.ply          the semantic mesh (binary PLY with faces, colour and class label)
-#   trajectory.txt    camera-to-world poses the map was built with (TUM format)
+#   trajectory.txt    the ESTIMATED camera-to-world poses the map was built with (TUM format)
 #   objects.json      the semantic map: per class, connected instances with centre and extent
 #   obstacle_map.pgm + obstacle_map.yaml   ROS map_server occupancy grid for the robot
 #   obstacle_map_preview.png                the same grid as a picture (black occupied, white free, grey unknown)
@@ -10,24 +11,34 @@
 #   cargo run --release -p cellflow-cli -- run graphs/ch4_reconstruction.yaml
 #   cellflow run graphs/ch4_reconstruction.yaml --set camera.path=DIR --set save.dir=OUT
 #
-# Poses: the sequence's ground truth (groundtruth.txt); frames without one are skipped with a
-# warning. To build the map from estimated poses instead, put `recon/odometry` between camera
-# and tsdf (odometry.frame carries the estimate):
-#   odometry: { op: recon/odometry, inputs: { frame: camera.rgbd } }   and   tsdf.frame: odometry.frame
-# Frame-to-frame odometry needs small steps: on the full 300-frame path of graphs/scenes/cell.yaml
-# (1.2° a frame; `sim_to_tum graphs/scenes/cell.yaml OUT --size 320x240`) its first 100 frames
-# gave 5 mm ATE RMSE; the bundled 20 frames are 18° apart, too far for it.
-# The default data is a simulated cell (graphs/scenes/cell.yaml, 20 frames at 320x240, world z
-# up); its classes are listed in objects.classes. Relative paths resolve against this file.
+# Poses: estimated, never read from groundtruth.txt — except the FIRST frame's, which anchors
+# the estimate (`fragments.init_from_ground_truth`): the map then lies in the sequence's world
+# frame, so its z is up for the obstacle map, and trajectory.txt compares with groundtruth.txt
+# without any alignment. A sequence without ground truth starts at the identity (the first
+# camera's frame, y down: set `obstacles.up` to match). Frames whose odometry fails keep the
+# previous pose and are reported; a frame that cannot be read is skipped with a warning.
+# The progress view shows the camera's frames and each stage's messages in and out.
+# The default data (data/cell_small, see its README.md) is a simulated cell
+# (graphs/scenes/cell.yaml: one turn of 100 frames at 160x120, noisy depth, world z up); its
+# classes are listed in objects.classes. Relative paths resolve against this file.
+# To build the map from the ground-truth poses instead (no fragments node, tsdf.frame:
+# camera.rgbd), see tests/graphs/ok/ch4_ground_truth_poses.yaml.
 graph: ch4-reconstruction
 nodes:
   camera:
     op: camera/replay
     params: { path: data/cell_small }
+  fragments:
+    op: recon/fragments
+    inputs:
+      frame: camera.rgbd
+    # Thesis / Open3D system defaults: fragments of 100 frames, keyframes every 5th,
+    # registration voxel 0.05 m.
+    params: { frames_per_fragment: 100, keyframe_interval: 5, voxel: 0.05, init_from_ground_truth: true }
   tsdf:
     op: recon/tsdf
     inputs:
-      frame: camera.rgbd
+      frame: fragments.frame
     # 3/512 m voxels (Open3D's reconstruction system: a 3 m cube at 512³), 0.04 m truncation
     # (the thesis' tsdf_trunc), depth 0.3–3 m.
     params: { voxel: 0.005859375, trunc: 0.04, depth_min: 0.3, depth_max: 3.0 }
@@ -54,6 +65,7 @@ nodes:
     op: io/write-files
     inputs:
       mesh: mesh.mesh
+      # tsdf.trajectory lists the pose each integrated frame carried: the fragments' estimate.
       trajectory: tsdf.trajectory
       objects: objects.objects
       obstacle_map: obstacles.grid

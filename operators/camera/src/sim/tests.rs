@@ -200,16 +200,17 @@ fn the_operator_emits_every_frame_with_pose_and_labels() {
 
 #[test]
 fn the_bundled_sequence_is_what_the_generator_writes() {
-    // graphs/data/cell_small = `sim_to_tum graphs/scenes/cell.yaml … --frames 20 --size 320x240`.
+    // graphs/data/cell_small = `sim_to_tum graphs/scenes/cell.yaml … --frames 100 --size 160x120`
+    // (the command is in its README.md).
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../graphs");
-    let mut scene = Scene::load(&root.join("scenes/cell.yaml")).unwrap().with_image_size(320, 240);
-    scene.frames = 20;
+    let mut scene = Scene::load(&root.join("scenes/cell.yaml")).unwrap().with_image_size(160, 120);
+    scene.frames = 100;
     let sequence = crate::tum::TumSequence::open(&root.join("data/cell_small"), &Default::default()).unwrap();
-    assert_eq!(sequence.len(), 20);
+    assert_eq!(sequence.len(), 100);
     let poses = scene.trajectory();
-    for i in [0, 19] {
+    for i in [0, 57, 99] {
         let frame = scene.frame(i, &poses[i]);
-        let images = crate::tum::TumSequence::read_images(&sequence.frames()[i], Some((320, 240))).unwrap();
+        let images = crate::tum::TumSequence::read_images(&sequence.frames()[i], Some((160, 120))).unwrap();
         assert!(images.depth == frame.depth, "frame {i}: depth differs; regenerate graphs/data/cell_small");
         assert!(images.colour == frame.colour, "frame {i}: colour differs");
         assert_eq!(images.labels.as_deref(), Some(&frame.labels[..]), "frame {i}: labels differ");
