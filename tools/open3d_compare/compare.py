@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import ctypes.util
 import datetime
+import hashlib
 import json
 import math
 import os
@@ -79,14 +80,19 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                    help="extra override for the cellflow run (repeatable)")
     p.add_argument("--depth-scale", type=float, default=5000.0, help="depth PNG units per metre (TUM: 5000)")
     p.add_argument("--size", default="640x480", help="image size when simulating the default sequence")
-    p.add_argument("--only", choices=["open3d", "cellflow"],
-                   help="run one side; the other side's last result in WORK is reused if there is one")
+    p.add_argument("--only", choices=["open3d", "cellflow", "none"],
+                   help="run one side (none: neither); the other's last result in WORK is reused if there is one")
+    p.add_argument("--control", action="store_true",
+                   help="also run the graph on ground-truth poses (a third column: what the metrics give "
+                        "without pose error)")
     p.add_argument("--no-build", action="store_true", help="do not run cargo build (use target/release/cellflow)")
     p.add_argument("--omp-threads", type=int, default=1, help="OMP_NUM_THREADS for Open3D (1 is fastest here)")
-    p.add_argument("--gt-spacing", type=float, default=0.004,
+    p.add_argument("--gt-spacing", type=float, default=0.005,
                    help="ground-truth mesh sample spacing (m): one sample per spacing² of area")
     p.add_argument("--visible-depth-max", type=float, default=2.9,
                    help="a ground-truth sample counts as seen when some frame sees it nearer than this (m)")
+    p.add_argument("--visibility-stride", type=int, default=3,
+                   help="test visibility from every N-th ground-truth pose (1.2 degrees apart in the cell)")
     p.add_argument("--completeness-cap", type=float, default=0.05, help="cap on one completeness distance (m)")
     return p.parse_args(argv)
 
@@ -390,7 +396,36 @@ def graph_pose_source(graph: Path, overrides: list[str]) -> tuple[str, float | N
         kind = "ground truth (groundtruth.txt via camera/replay)"
     else:
         kind = "estimated"
+        anchored = [n for n, _ in chain if (nodes[n].get("params") or {}).get("init_from_ground_truth")]
+        if anchored:
+            kind += f" (first pose from ground truth: {anchored[0]}.init_from_ground_truth)"
     return f"{kind}: {' <- '.join(['tsdf'] + [f'{n} ({op})' for n, op in chain])}", voxel
+
+
+def ground_truth_pose_graph(graph: Path, out: Path) -> Path:
+    """The same graph with recon/tsdf fed straight from camera/replay (ground-truth poses) and
+    the pose-estimating nodes between them removed: a control for the metrics."""
+    import yaml
+    doc = yaml.safe_load(graph.read_text())
+    nodes = doc["nodes"]
+    tsdf = next(n for n, spec in nodes.items() if spec.get("op") == "recon/tsdf")
+    camera = next(n for n, spec in nodes.items() if spec.get("op") == "camera/replay")
+    chain, node = [], tsdf
+    while True:
+        source = str((nodes[node].get("inputs") or {}).get("frame", "")).split(".")[0]
+        if not source or source == camera or source not in nodes or source in chain:
+            break
+        chain.append(source)
+        node = source
+    for source in chain:
+        consumers = [n for n, spec in nodes.items() if n not in chain and n != tsdf and any(
+            str(v).split(".")[0] == source for v in (spec.get("inputs") or {}).values())]
+        if not consumers:
+            del nodes[source]
+    nodes[tsdf]["inputs"]["frame"] = f"{camera}.rgbd"
+    out.write_text(f"# Written by tools/open3d_compare/compare.py from {graph}: ground-truth poses.\n"
+                   + yaml.safe_dump(doc, sort_keys=False))
+    return out
 
 
 def source_revision() -> str:
@@ -404,26 +439,28 @@ def source_revision() -> str:
                    if dirty else "")
 
 
-def run_cellflow(seq: Path, frames: list[dict], work: Path, args: argparse.Namespace) -> dict:
+def run_cellflow(seq: Path, frames: list[dict], work: Path, args: argparse.Namespace, control: bool = False) -> dict:
     binary = REPO / "target/release/cellflow"
-    if not args.no_build:
+    name = "cellflow_gt" if control else "cellflow"
+    graph = ground_truth_pose_graph(args.graph, work / "ch4_ground_truth_poses.yaml") if control else args.graph
+    if not args.no_build and not control:
         cmd = ["cargo", "build", "--release", "-p", "cellflow-cli"]
         print("$ " + " ".join(cmd), flush=True)
         subprocess.run(cmd, check=True, cwd=REPO)
     if not binary.is_file():
         sys.exit(f"{binary} is missing: build it with cargo build --release -p cellflow-cli")
-    out = work / "cellflow_out"
+    out = work / f"{name}_out"
     if out.exists():
         shutil.rmtree(out)
     sets = [f"camera.path={seq.resolve()}", f"save.dir={out}"]
     if args.frames:
         sets.append(f"camera.max_frames={args.frames}")
     sets += args.overrides
-    cmd = [str(binary), "run", str(args.graph)]
+    cmd = [str(binary), "run", str(graph)]
     for s in sets:
         cmd += ["--set", s]
     cmd += ["--log-format", "json"]
-    log = work / "cellflow.jsonl"
+    log = work / f"{name}.jsonl"
     result = measured_run(cmd, log, cwd=REPO)
     summary = None
     for line in log.read_text(errors="replace").splitlines():
@@ -437,9 +474,9 @@ def run_cellflow(seq: Path, frames: list[dict], work: Path, args: argparse.Names
     if result["exit"] != 0 or summary is None:
         tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:])
         sys.exit(f"cellflow run failed (exit {result['exit']}); see {log}:\n{tail}")
-    poses, voxel = graph_pose_source(args.graph, args.overrides)
+    poses, voxel = graph_pose_source(graph, args.overrides)
     result.update(
-        system="cellflow",
+        system=name,
         stages={n["id"]: n.get("busy_s", 0.0) for n in summary.get("nodes", [])},
         graph_wall_s=summary.get("wall_s"),
         mesh=str(out / "mesh.ply"),
@@ -529,7 +566,7 @@ class GroundTruthSurface:
     """The ground-truth mesh: area-uniform samples (plus every triangle's centroid, so no
     triangle goes unsampled), which of them the camera saw, and exact point-to-mesh distance."""
 
-    def __init__(self, mesh_path: Path, spacing: float, seed: int = 1):
+    def __init__(self, mesh_path: Path, spacing: float, lookup_spacing: float = 0.02, seed: int = 1):
         import numpy as np
         import open3d as o3d
         from scipy.spatial import cKDTree
@@ -549,9 +586,15 @@ class GroundTruthSurface:
         u, v = 1 - s, s * (1 - r2)
         self.sample_triangle = tri
         self.samples = (u[:, None] * a[tri] + v[:, None] * b[tri] + (1 - u - v)[:, None] * c[tri])
-        # Centroids only for candidate lookup (exact distance), not for completeness weights.
-        self._lookup_points = np.vstack([self.samples, (a + b + c) / 3])
-        self._lookup_triangle = np.concatenate([tri, np.arange(len(area))])
+        # Candidate lookup for exact distances: a coarser sampling (every 2 cm) plus every
+        # triangle's centroid, so no triangle is missed; not used for completeness weights.
+        m = int(math.ceil(self.area / lookup_spacing**2))
+        ltri = rng.choice(len(area), size=m, p=area / area.sum())
+        s2, r3 = np.sqrt(rng.random(m)), rng.random(m)
+        lu, lv = 1 - s2, s2 * (1 - r3)
+        lookup = lu[:, None] * a[ltri] + lv[:, None] * b[ltri] + (1 - lu - lv)[:, None] * c[ltri]
+        self._lookup_points = np.vstack([lookup, (a + b + c) / 3])
+        self._lookup_triangle = np.concatenate([ltri, np.arange(len(area))])
         self._tree = cKDTree(self._lookup_points)
         self._o3d_mesh = mesh
         self._a, self._b, self._c = a, b, c
@@ -572,40 +615,74 @@ class GroundTruthSurface:
             out[start:start + chunk] = best
         return out
 
-    def seen_mask(self, poses: list, intrinsic: dict, depth_min: float, depth_max: float):
-        """Samples that some frame sees: in the image, depth (z) in [depth_min, depth_max) and
-        not hidden (a ray from the camera centre reaches the sample before hitting anything else,
-        Open3D RaycastingScene on the same mesh). Like tests/ch4_reconstruction.rs' completeness
-        set (exact render from every pose, depth < depth_max), but area-uniform."""
+    def seen_mask(self, poses: list, intrinsic: dict, depth_min: float, depth_max: float, stride: int,
+                  tolerance: float = 0.02, patch: float = 0.25):
+        """Samples that some frame (every `stride`-th) sees: in the image, depth z in
+        [depth_min, depth_max), and within `tolerance` of the ground-truth depth rendered at that
+        pixel (Open3D RaycastingScene on the same mesh), i.e. not hidden behind anything. Like
+        tests/ch4_reconstruction.rs' completeness set (the exact render from every pose,
+        z < depth_max), but area-uniform instead of one point per pixel per frame.
+
+        Samples are grouped in patches (one triangle's samples inside one `patch`-metre cube);
+        a frame only projects the samples of patches whose bounding sphere meets its frustum."""
         import numpy as np
         import open3d as o3d
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(self._o3d_mesh))
-        W, H = intrinsic["width"], intrinsic["height"]
-        K = intrinsic["intrinsic_matrix"]  # column-major
-        fx, fy, cx, cy = K[0], K[4], K[6], K[7]
-        seen = np.zeros(len(self.samples), dtype=bool)
-        for pose in poses:
+        W, H = int(intrinsic["width"]), int(intrinsic["height"])
+        K = np.array(intrinsic["intrinsic_matrix"], dtype=np.float64).reshape(3, 3).T  # column-major
+        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+
+        # Patches: sort samples by (triangle, cube) so each patch is one contiguous slice.
+        cube = np.floor(self.samples / patch).astype(np.int64)
+        cube -= cube.min(0)
+        span = cube.max(0) + 1
+        key = ((self.sample_triangle * span[0] + cube[:, 0]) * span[1] + cube[:, 1]) * span[2] + cube[:, 2]
+        _, patch_of = np.unique(key, return_inverse=True)
+        order = np.argsort(patch_of, kind="stable")
+        samples = self.samples[order].astype(np.float32)
+        patch_sorted = patch_of[order]
+        n_patches = int(patch_sorted.max()) + 1
+        starts = np.searchsorted(patch_sorted, np.arange(n_patches))
+        ends = np.append(starts[1:], len(samples))
+        centre = np.add.reduceat(samples.astype(np.float64), starts) / (ends - starts)[:, None]
+        radius = np.zeros(n_patches)
+        np.maximum.at(radius, patch_sorted, np.linalg.norm(samples - centre[patch_sorted], axis=1))
+        # Frustum side planes through the camera centre (camera coordinates), inward normals.
+        xl, xr = (-0.5 - cx) / fx, (W - 0.5 - cx) / fx
+        yt, yb = (-0.5 - cy) / fy, (H - 0.5 - cy) / fy
+        planes = np.array([[1, 0, -xl], [-1, 0, xr], [0, 1, -yt], [0, -1, yb]], dtype=np.float64)
+        planes /= np.linalg.norm(planes, axis=1)[:, None]
+
+        seen_sorted = np.zeros(len(samples), dtype=bool)
+        for pose in poses[::stride]:
             if pose is None:
                 continue
-            todo = np.flatnonzero(~seen)
-            if len(todo) == 0:
-                break
             R, t = pose[:3, :3], pose[:3, 3]
-            cam = (self.samples[todo] - t) @ R  # R^T (p - t)
+            c_cam = (centre - t) @ R
+            near = (c_cam[:, 2] + radius >= depth_min) & (c_cam[:, 2] - radius < depth_max)
+            near &= np.all(c_cam @ planes.T >= -radius[:, None], axis=1)
+            patches = np.flatnonzero(near)
+            if len(patches) == 0:
+                continue
+            idx = np.concatenate([np.arange(starts[q], ends[q]) for q in patches])
+            idx = idx[~seen_sorted[idx]]
+            if len(idx) == 0:
+                continue
+            # Rays through pixel centres with unit z in the camera: t_hit is the depth z.
+            rays = scene.create_rays_pinhole(o3d.core.Tensor(K), o3d.core.Tensor(np.linalg.inv(pose)), W, H)
+            rendered = scene.cast_rays(rays)["t_hit"].numpy()
+            cam = (samples[idx] - t.astype(np.float32)) @ R.astype(np.float32)  # R^T (p - t)
             z = cam[:, 2]
             ok = (z >= depth_min) & (z < depth_max)
-            u = fx * cam[:, 0] / np.where(ok, z, 1) + cx
-            v = fy * cam[:, 1] / np.where(ok, z, 1) + cy
-            ok &= (u >= -0.5) & (u < W - 0.5) & (v >= -0.5) & (v < H - 0.5)
-            cand = todo[ok]
-            if len(cand) == 0:
-                continue
-            d = self.samples[cand] - t
-            dist = np.linalg.norm(d, axis=1)
-            rays = np.hstack([np.broadcast_to(t, d.shape), d / dist[:, None]]).astype(np.float32)
-            hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-            seen[cand[hit >= dist - 0.005]] = True
+            idx, cam, z = idx[ok], cam[ok], z[ok]
+            u = np.rint(fx * cam[:, 0] / z + cx).astype(np.int64)
+            v = np.rint(fy * cam[:, 1] / z + cy).astype(np.int64)
+            ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+            idx, z, u, v = idx[ok], z[ok], u[ok], v[ok]
+            seen_sorted[idx[np.abs(rendered[v, u] - z) < tolerance]] = True
+        seen = np.zeros(len(samples), dtype=bool)
+        seen[order] = seen_sorted
         return seen
 
 
@@ -670,20 +747,21 @@ def table(results: list[dict], meta: dict) -> str:
     for key, _, label in OPEN3D_STAGES:
         rows.append((f"time: {label} (s)", [fmt(r["stages"].get(key), 1, 1) if r["system"] == "open3d" else ""
                                             for r in results]))
-    cf_nodes = []
+    cf_nodes: list[str] = []
     for r in results:
-        if r["system"] == "cellflow":
-            cf_nodes = list(r["stages"].keys())
+        if r["system"] != "open3d":
+            cf_nodes += [n for n in r["stages"] if n not in cf_nodes]
     for node in cf_nodes:
-        rows.append((f"time: node {node} busy (s)", [fmt(r["stages"].get(node), 1, 1) if r["system"] == "cellflow"
+        rows.append((f"time: node {node} busy (s)", [fmt(r["stages"].get(node), 1, 1) if r["system"] != "open3d"
                                                      else "" for r in results]))
     rows.append(("total wall (s)", [fmt(r["wall_s"], 1, 1) for r in results]))
     rows.append(("CPU user + sys (s)", [fmt(r["user_s"] + r["sys_s"], 1, 1) for r in results]))
     rows.append(("peak RSS, process tree (MB)", [fmt(r["peak_tree_rss_bytes"], 1e-6, 0) for r in results]))
     rows.append(("load average before → after", [f"{r['load_before'][0]:.2f} → {r['load_after'][0]:.2f}"
                                                  for r in results]))
-    names = [("Open3D 0.19" + f" (OMP {r.get('omp_threads', '?')})") if r["system"] == "open3d" else "cellflow"
-             for r in results]
+    titles = {"cellflow": "cellflow", "cellflow_gt": "cellflow, ground-truth poses (control)"}
+    names = [f"Open3D 0.19 (OMP_NUM_THREADS={r.get('omp_threads', '?')})" if r["system"] == "open3d"
+             else titles[r["system"]] for r in results]
     width0 = max(len(k) for k, _ in rows)
     widths = [max(len(n), *(len(v[i]) for _, v in rows)) for i, n in enumerate(names)]
     lines = ["| " + "metric".ljust(width0) + " | " + " | ".join(n.ljust(w) for n, w in zip(names, widths)) + " |",
@@ -718,9 +796,12 @@ def stage_two(args: argparse.Namespace) -> None:
           f"{sum(p is not None for p in truth)} with ground truth; load average {os.getloadavg()[0]:.2f}", flush=True)
 
     results = {}
-    for side, runner in (("open3d", run_open3d), ("cellflow", run_cellflow)):
+    sides = [("open3d", run_open3d), ("cellflow", run_cellflow)]
+    if args.control:
+        sides.append(("cellflow_gt", lambda *a: run_cellflow(*a, control=True)))
+    for side, runner in sides:
         saved = work / f"result_{side}.json"
-        if args.only and args.only != side:
+        if args.only and args.only != side.split("_")[0]:
             if saved.is_file():
                 results[side] = json.loads(saved.read_text())
                 if results[side].get("frames") != len(frames) or results[side].get("sequence") != str(seq):
@@ -739,7 +820,17 @@ def stage_two(args: argparse.Namespace) -> None:
           flush=True)
     started = time.monotonic()
     gt = GroundTruthSurface(seq / "scene_mesh.ply", args.gt_spacing)
-    seen = gt.seen_mask(truth, intrinsic, 0.3, args.visible_depth_max)
+    # The seen set depends only on the mesh, the poses and these settings: cached in WORK.
+    mesh_stat = (seq / "scene_mesh.ply").stat()
+    key = hashlib.sha1(json.dumps([str(seq), mesh_stat.st_size, mesh_stat.st_mtime, args.gt_spacing,
+                                   args.visible_depth_max, args.visibility_stride,
+                                   [None if p is None else p.round(9).tolist() for p in truth]]).encode()).hexdigest()
+    cache = work / f"seen_{key[:16]}.npy"
+    if cache.is_file():
+        seen = np.load(cache)
+    else:
+        seen = gt.seen_mask(truth, intrinsic, 0.3, args.visible_depth_max, args.visibility_stride)
+        np.save(cache, seen)
     seen_samples = gt.samples[seen]
     print(f"  {len(gt.samples)} samples over {gt.area:.1f} m², {seen.sum()} seen ({time.monotonic() - started:.0f} s)",
           flush=True)
@@ -754,7 +845,7 @@ def stage_two(args: argparse.Namespace) -> None:
         r["alignment"] = r["ate"].get("alignment")
         r["surface"] = surface_metrics(r, gt, seen_samples, args.completeness_cap)
 
-    ordered = [results[s] for s in ("open3d", "cellflow") if s in results]
+    ordered = [results[s] for s in ("open3d", "cellflow", "cellflow_gt") if s in results]
     meta = {"frames": len(frames), "cap": args.completeness_cap}
     text = table(ordered, meta)
     header = (f"sequence {seq} ({len(frames)} frames, {intrinsic['width']}x{intrinsic['height']}); "
@@ -763,8 +854,8 @@ def stage_two(args: argparse.Namespace) -> None:
               f"{os.cpu_count()} CPUs")
     print("\n" + header + "\n" + text)
     for r in ordered:
-        if r["system"] == "cellflow":
-            print(f"cellflow commit: {r.get('commit')}; graph wall (summary): {fmt(r.get('graph_wall_s'), 1, 1)} s")
+        if r["system"] != "open3d":
+            print(f"{r['system']} commit: {r.get('commit')}; graph wall (summary): {fmt(r.get('graph_wall_s'), 1, 1)} s")
     (work / "table.md").write_text(header + "\n\n" + text + "\n")
     metrics = {r["system"]: dict(strip_for_json(r), ate={k: v for k, v in r["ate"].items() if k != "alignment"},
                                  surface=r["surface"]) for r in ordered}
