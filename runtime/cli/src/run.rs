@@ -9,9 +9,10 @@
 //! Exit code 0 when the graph ends by itself or is stopped by Ctrl-C / SIGTERM, 1 when it cannot
 //! be loaded or started or a `stop-graph` node fails.
 
+pub(crate) mod crossing_report;
 mod json_log;
 mod status_view;
-mod summary;
+pub(crate) mod summary;
 
 use std::io::{self, IsTerminal};
 use std::path::PathBuf;

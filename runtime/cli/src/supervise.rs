@@ -4,8 +4,13 @@
 //!
 //! What the user sees: one line per change of a process (started, exited and why, restarting
 //! after a back-off, given up), on stderr, or one JSON object per line on stdout with
-//! `--log-format json`; at the end, every process with its restarts and last exit reason.
-//! Ctrl-C or SIGTERM stops every child within the grace period, then kills what is left.
+//! `--log-format json`; at the end, every process with its restarts and last exit reason, and
+//! every edge that crossed processes with what its sender counted (sent, dropped, and of the
+//! sent how many were built in loaned shared memory or copied into it). Each group process
+//! leaves those counters in the run's report folder when it ends (`run/crossing_report.rs`).
+//! Ctrl-C or SIGTERM stops every child within the grace period, then kills what is left; a
+//! child drains its own queues for half that grace period, so that its in-process stop (which
+//! also ends blocked sends) comes before the supervisor's kill.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
@@ -23,6 +28,8 @@ use cellflow_engine::shm::{InstanceId, ShmDomain};
 use cellflow_engine::supervisor::{ProcessSpec, ProcessState, ProcessStatus, Supervisor};
 
 use crate::check::{DiagnosticFormat, load, write_failure};
+use crate::run::crossing_report::{self, GroupReport};
+use crate::run::summary;
 
 /// How often the supervisor's view looks for changes.
 const REFRESH: Duration = Duration::from_millis(100);
@@ -44,6 +51,12 @@ pub struct GroupArgs {
     instance: String,
     #[arg(long = "set", value_name = "NODE.PARAM=VALUE")]
     overrides: Vec<Override>,
+    /// The supervisor's grace period in milliseconds: this process drains for half of it.
+    #[arg(long)]
+    grace_period_ms: Option<u64>,
+    /// The run's report folder: this process leaves its crossing-edge counters there when it ends.
+    #[arg(long)]
+    report_dir: Option<PathBuf>,
 }
 
 /// `cellflow supervise` (hidden): what `cellflow run` does with a graph that has `process:`
@@ -92,10 +105,13 @@ pub fn run_supervised(
     let instance = InstanceId::generate(&graph.name);
     let exe = std::env::current_exe().context("cannot find this binary to start the group processes")?;
     let partition = Partition::of(graph);
+    let reports = ReportFolder::create(&instance)?;
+    let grace_ms = grace_period.as_millis().to_string();
     let mut supervisor = Supervisor::new().grace_period(grace_period).shm_domain(domain.clone());
     for group in &partition.groups {
         let (exe, file, name, prefix, instance) =
             (exe.clone(), file.to_path_buf(), group.name.clone(), domain.prefix(), instance.clone());
+        let (grace_ms, report_dir) = (grace_ms.clone(), reports.path.clone());
         let sets: Vec<String> = overrides.iter().map(|o| format!("{}.{}={}", o.node, o.param, o.value)).collect();
         supervisor = supervisor.process(ProcessSpec {
             name: group.name.clone(),
@@ -105,6 +121,9 @@ pub fn run_supervised(
                     .arg("process-group")
                     .arg(&file)
                     .args(["--process", &name, "--prefix", &prefix, "--instance", instance.as_str()])
+                    .args(["--grace-period-ms", &grace_ms])
+                    .arg("--report-dir")
+                    .arg(&report_dir)
                     .stdin(Stdio::null());
                 for set in &sets {
                     command.args(["--set", set]);
@@ -138,8 +157,11 @@ pub fn run_supervised(
     }
     let report = running.wait();
     report_changes(&last, &report.processes, json);
+    let crossing_edges = crossing_report::collect(&reports.path, &partition);
     if json {
-        println!("{}", serde_json::json!({ "summary": report }));
+        let mut summary = serde_json::to_value(&report)?;
+        summary["crossing_edges"] = serde_json::to_value(&crossing_edges)?;
+        println!("{}", serde_json::json!({ "summary": summary }));
     } else {
         eprintln!("{}", if report.stopped { "stopped" } else { "every process has ended" });
         for process in &report.processes {
@@ -152,9 +174,31 @@ pub fn run_supervised(
         if !report.killed_after_grace.is_empty() {
             eprintln!("killed after the grace period: {}", report.killed_after_grace.join(", "));
         }
+        eprint!("{}", summary::crossing_table(&crossing_edges));
     }
     let failed = report.processes.iter().any(|p| p.last_exit.as_ref().is_some_and(|e| e.is_failure()));
     Ok(if failed && !report.stopped { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
+/// The run's report folder in the temporary directory, one per run (named by the instance id),
+/// removed when the supervisor is done with it.
+struct ReportFolder {
+    path: PathBuf,
+}
+
+impl ReportFolder {
+    fn create(instance: &InstanceId) -> anyhow::Result<ReportFolder> {
+        let path = std::env::temp_dir().join(format!("cellflow-run-{instance}"));
+        std::fs::create_dir_all(&path)
+            .with_context(|| format!("cannot create the run's report folder {}", path.display()))?;
+        Ok(ReportFolder { path })
+    }
+}
+
+impl Drop for ReportFolder {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.path);
+    }
 }
 
 /// One line (or JSON object) per process whose state, restart count or last exit changed.
@@ -192,7 +236,11 @@ pub fn group_main(args: GroupArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let binding = RunBinding { prefix: args.prefix, instance: InstanceId::parse(&args.instance)? };
-    let group = GroupProcess::new(&graph, &args.process, &binding, registry)?;
+    let mut group = GroupProcess::new(&graph, &args.process, &binding, registry)?;
+    if let Some(grace_ms) = args.grace_period_ms {
+        // Half the supervisor's grace: the abort that ends blocked sends comes before its SIGKILL.
+        group = group.grace_period(Duration::from_millis(grace_ms / 2));
+    }
     // SIGTERM from the supervisor (or Ctrl-C reaching the whole process group) stops this share.
     let stopping = Arc::new(AtomicBool::new(false));
     let handle: Arc<Mutex<Option<StopHandle>>> = Arc::default();
@@ -222,6 +270,11 @@ pub fn group_main(args: GroupArgs) -> anyhow::Result<ExitCode> {
     )?;
     if let Some(why) = &outcome.panicked {
         eprintln!("process {}: {why}; ending with status {}", args.process, outcome.exit_code());
+    }
+    if let Some(dir) = &args.report_dir
+        && let Err(err) = GroupReport::of(&args.process, &outcome.report).write(dir)
+    {
+        eprintln!("process {}: cannot leave its counters in {}: {err}", args.process, dir.display());
     }
     Ok(ExitCode::from(outcome.exit_code() as u8))
 }

@@ -4,6 +4,8 @@ use std::fmt::Write;
 
 use cellflow_engine::executor::{Outcome, RunReport};
 
+use super::crossing_report::CrossingEdge;
+
 /// ```text
 /// summary: graph `sample-replay` completed in 0.71 s
 ///   node    op              state      in   out  drops  errors  wall s  msg/s
@@ -56,4 +58,71 @@ pub fn table(report: &RunReport) -> String {
             writeln!(text, "  still inside an operator call when the run ended: {}", report.unresponsive.join(", "));
     }
     text
+}
+
+/// The edges of a supervised run that crossed processes, as their senders counted them:
+///
+/// ```text
+///   edge                    from -> to          sent  dropped  loaned  copied  reports
+///   camera.rgbd-print.in    camera -> viewer      10        0      10       0        1
+/// ```
+///
+/// `reports` is how many lives of the sending process left counters (a restarted process has
+/// one per life; a killed one none, and its sends are missing from the sums).
+pub fn crossing_table(edges: &[CrossingEdge]) -> String {
+    let mut text = String::new();
+    if edges.is_empty() {
+        return text;
+    }
+    let _ = writeln!(text, "edges across processes (as the sending process counted them):");
+    let route = |e: &CrossingEdge| format!("{} -> {}", e.from_process, e.to_process);
+    let edge_w = edges.iter().map(|e| e.edge.len()).chain([4]).max().unwrap_or(4);
+    let route_w = edges.iter().map(|e| route(e).len()).chain([10]).max().unwrap_or(10);
+    let _ = writeln!(
+        text,
+        "  {:<edge_w$}  {:<route_w$}  {:>8}  {:>7}  {:>8}  {:>8}  {:>7}",
+        "edge", "from -> to", "sent", "dropped", "loaned", "copied", "reports"
+    );
+    for edge in edges {
+        let _ = writeln!(
+            text,
+            "  {:<edge_w$}  {:<route_w$}  {:>8}  {:>7}  {:>8}  {:>8}  {:>7}",
+            edge.edge,
+            route(edge),
+            edge.sent,
+            edge.dropped,
+            edge.loaned,
+            edge.copied,
+            edge.lives_reported
+        );
+    }
+    if edges.iter().any(|e| e.lives_reported == 0) {
+        let _ = writeln!(text, "  (reports 0: the sending process never ended on its own, its counts are unknown)");
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_crossing_table_has_a_row_per_edge_and_flags_edges_without_a_report() {
+        let edge = |name: &str, lives_reported, sent, loaned| CrossingEdge {
+            edge: name.into(),
+            from_process: "camera".into(),
+            to_process: "viewer".into(),
+            lives_reported,
+            sent,
+            dropped: 0,
+            loaned,
+            copied: sent - loaned,
+        };
+        let text = crossing_table(&[edge("camera.rgbd-print.in", 1, 10, 10), edge("print.out-save.rgbd", 0, 0, 0)]);
+        let rows: Vec<Vec<&str>> = text.lines().skip(2).take(2).map(|l| l.split_whitespace().collect()).collect();
+        assert_eq!(rows[0], ["camera.rgbd-print.in", "camera", "->", "viewer", "10", "0", "10", "0", "1"]);
+        assert_eq!(rows[1][0], "print.out-save.rgbd");
+        assert!(text.contains("counts are unknown"), "{text}");
+        assert_eq!(crossing_table(&[]), "");
+    }
 }
