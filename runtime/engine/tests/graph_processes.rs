@@ -98,8 +98,9 @@ impl Operator for Frames {
 
 /// Checks every byte of each camera frame and sends the frame on with every bit flipped, built
 /// in a loan; panics on its `panic_at`-th message if `marker` does not exist yet (and creates
-/// it), so only its first life crashes. With `progress` set, writes the number of the message
-/// it is about to send there first.
+/// it, holding the sequence number of the frame it panicked on), so only its first life
+/// crashes. With `progress` set, writes the number of the message it is about to send there
+/// first.
 struct Relay {
     handled: i64,
     panic_at: i64,
@@ -127,11 +128,12 @@ impl Operator for Relay {
     }
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         self.handled += 1;
-        if self.handled == self.panic_at && !self.marker.exists() {
-            std::fs::write(&self.marker, b"crashed once").map_err(|e| OperatorError::BadInput(e.to_string()))?;
-            panic!("relay: told to panic on message {}", self.panic_at);
-        }
         let sequence = check_frame(input.message, block)?;
+        if self.handled == self.panic_at && !self.marker.exists() {
+            let text = sequence.to_string();
+            std::fs::write(&self.marker, text).map_err(|e| OperatorError::BadInput(e.to_string()))?;
+            panic!("relay: told to panic on message {} (frame {sequence})", self.panic_at);
+        }
         if let Some(progress) = &self.progress {
             std::fs::write(progress, self.handled.to_string()).map_err(|e| OperatorError::io("progress", e))?;
         }
@@ -168,7 +170,8 @@ fn registry() -> Registry {
     registry
 }
 
-fn write_graph(dir: &Path, panic_at: u64) -> PathBuf {
+/// The three-process graph; `sink_policy` is the queue policy of the edge into the sink.
+fn write_graph(dir: &Path, panic_at: u64, sink_policy: &str) -> PathBuf {
     let marker = dir.join("relay-crashed");
     let log = dir.join("sink.log");
     let text = format!(
@@ -186,7 +189,7 @@ nodes:
     restart: {{ policy: on-failure, max_restarts: 3, backoff_ms: 50 }}
   sink:
     op: test/check-sink
-    inputs: {{ in: {{ from: relay.out, queue: 2, policy: drop-oldest }} }}
+    inputs: {{ in: {{ from: relay.out, queue: 2, policy: {sink_policy} }} }}
     params: {{ log: \"{}\" }}
     process: sink
 ",
@@ -393,7 +396,7 @@ const GRACE: Duration = Duration::from_secs(2);
 #[test]
 fn the_partition_bridges_exactly_the_crossing_edges() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let graph = load(&write_graph(dir.path(), 0));
+    let graph = load(&write_graph(dir.path(), 0, "drop-oldest"));
     let partition = Partition::of(&graph);
     let names: Vec<&str> = partition.groups.iter().map(|g| g.name.as_str()).collect();
     assert_eq!(names, ["camera", "relay", "sink"]);
@@ -413,7 +416,7 @@ fn the_partition_bridges_exactly_the_crossing_edges() {
 #[test]
 fn a_graph_in_three_processes_passes_6mib_frames_built_in_loans_checked_on_arrival() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let path = write_graph(dir.path(), 0);
+    let path = write_graph(dir.path(), 0, "drop-oldest");
     let graph = load(&path);
     let domain = ShmDomain::new(&format!("cft_graph3_{}_", std::process::id())).expect("prefix");
     let instance = InstanceId::generate(&graph.name);
@@ -446,7 +449,11 @@ fn a_graph_in_three_processes_passes_6mib_frames_built_in_loans_checked_on_arriv
 #[test]
 fn a_node_panicking_on_its_10th_message_comes_back_under_on_failure() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let path = write_graph(dir.path(), 10);
+    // `block` into the sink: the relay's first sends wait until the sink's process is connected
+    // (it starts at the same time), and no frame is overwritten in the sink's queue, so the
+    // sink's log accounts for every frame the relay sent. (With `drop-oldest` the frames sent
+    // before the sink was up are lost, as many as the machine's load makes them.)
+    let path = write_graph(dir.path(), 10, "block");
     let graph = load(&path);
     let domain = ShmDomain::new(&format!("cft_graphp_{}_", std::process::id())).expect("prefix");
     let instance = InstanceId::generate(&graph.name);
@@ -457,9 +464,31 @@ fn a_node_panicking_on_its_10th_message_comes_back_under_on_failure() {
         assert!(Instant::now() < deadline, "the relay never went down: {:?}", supervisor.status());
         std::thread::sleep(Duration::from_millis(10));
     }
-    let before = sink_log(dir.path());
-    assert_eq!(before.len(), 9, "nine frames passed before the 10th made the relay panic: {before:?}");
-    let after = wait_for_frames(dir.path(), before.len() + 5);
+    // The first life wrote its report and the marker before it exited, so both are in place
+    // now; the second life writes its report only when it stops, at the end of the test.
+    let first_life = group_report(dir.path(), "relay");
+    let (sent, dropped, _, _) = outlet_counts(&first_life, "relay", "relay.out-sink.in");
+    assert_eq!((sent, dropped), (9, 0), "the relay forwarded nine frames before the 10th made it panic");
+    let crashed_on: u64 = std::fs::read_to_string(dir.path().join("relay-crashed"))
+        .ok()
+        .and_then(|text| text.parse().ok())
+        .expect("the marker names the frame the relay panicked on");
+    // The sink may still be working through frames of the first life: wait until frames of the
+    // second life (later camera frames) follow them. iceoryx2 hands out what a gone publisher
+    // left in a subscriber's buffer before anything of a new one, so nothing of the first life
+    // comes after that.
+    let deadline = Instant::now() + PATIENCE;
+    let after = loop {
+        let log = sink_log(dir.path());
+        if log.iter().filter(|&&frame| frame > crashed_on).count() >= 5 {
+            break log;
+        }
+        assert!(Instant::now() < deadline, "the restarted relay sent no 5 frames: {log:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let before: Vec<u64> = after.iter().copied().filter(|&frame| frame < crashed_on).collect();
+    assert_eq!(before.len(), 9, "nine frames passed before the 10th made the relay panic: {after:?}");
+    assert!(!after.contains(&crashed_on), "the frame the relay panicked on was not forwarded: {after:?}");
     let relay = status_of(&supervisor, "relay");
     assert_eq!(relay.restarts, 1);
     assert_eq!(relay.last_exit, Some(ExitReason::Exited { code: EXIT_NODE_PANICKED }));
@@ -474,7 +503,7 @@ fn a_node_panicking_on_its_10th_message_comes_back_under_on_failure() {
 #[test]
 fn a_group_process_killed_with_sigkill_is_cleaned_up_and_started_fresh() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let path = write_graph(dir.path(), 0);
+    let path = write_graph(dir.path(), 0, "drop-oldest");
     let graph = load(&path);
     let domain = ShmDomain::new(&format!("cft_graphk_{}_", std::process::id())).expect("prefix");
     let instance = InstanceId::generate(&graph.name);
