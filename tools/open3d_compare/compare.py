@@ -100,6 +100,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def open3d_import_problem(python: Path) -> str | None:
     """Why `python` cannot import open3d 0.19 with numpy and scipy, or None."""
     probe = "import open3d, numpy, scipy; print(open3d.__version__)"
+    if not python.is_file():
+        return "no such Python"
     r = subprocess.run([str(python), "-c", probe], capture_output=True, text=True)
     if r.returncode != 0:
         if "libusb" in r.stderr:
@@ -785,6 +787,10 @@ def stage_two(args: argparse.Namespace) -> None:
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
     seq = args.sequence.resolve() if args.sequence else simulate_default_sequence(work, args.size, args.no_build)
+    for needed in ("groundtruth.txt", "intrinsics.json", "scene_mesh.ply"):
+        if not (seq / needed).is_file():
+            sys.exit(f"{seq}: no {needed} (the comparison needs ground-truth poses, Open3D intrinsics and the "
+                     "ground-truth mesh)")
     frames = sequence_frames(seq)
     if args.frames:
         frames = frames[: args.frames]
