@@ -36,6 +36,12 @@ const POLL: Duration = Duration::from_millis(5);
 /// How long a stop waits for children after SIGKILL before it reports them (it never happens
 /// unless a child is stuck in the kernel).
 const KILL_WAIT: Duration = Duration::from_secs(2);
+/// How long the cleanup at the end of a run keeps trying to remove dead nodes that it could not
+/// remove at the first try. iceoryx2 lets only one thread of a process remove a dead node at a
+/// time (a process-wide flag in `DeadNodeView::remove_stale_resources`), and a waiting thread
+/// gives up after the domain's short wait, so a program that cleans several domains at once
+/// (several supervisors in one process: the engine's tests) can lose that race under load.
+const FINAL_CLEANUP_WAIT: Duration = Duration::from_secs(10);
 
 /// One supervised process: a name, how to make its command line, and its restart policy.
 pub struct ProcessSpec {
@@ -298,9 +304,20 @@ impl Watcher {
         SupervisorReport { stopped: true, killed_after_grace, processes: self.statuses() }
     }
 
+    /// Removes what the ended children left in shared memory: passes over the domain's dead
+    /// nodes until one finds nothing left to remove (or [`FINAL_CLEANUP_WAIT`] is over), so that
+    /// a node another cleaner held during one pass is removed by the next.
     fn cleanup(&self) {
-        if let Some(domain) = &self.domain {
-            domain.cleanup_stale();
+        let Some(domain) = &self.domain else { return };
+        let deadline = Instant::now() + FINAL_CLEANUP_WAIT;
+        loop {
+            let pass = domain.cleanup_stale();
+            if (pass.removed == 0 && pass.failed == 0) || Instant::now() >= deadline {
+                return;
+            }
+            if pass.failed > 0 {
+                std::thread::sleep(POLL);
+            }
         }
     }
 
