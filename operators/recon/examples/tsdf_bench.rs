@@ -197,6 +197,17 @@ fn read_tum(dir: &PathBuf) -> Result<Vec<Frame>, String> {
     Ok(frames)
 }
 
+/// CPU seconds (user + system) this process has used: on a loaded machine a steadier measure
+/// than wall time (10 ms resolution, so used over many frames).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let after = stat.rsplit_once(')').map_or("", |(_, rest)| rest);
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn peak_rss_kb() -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     let line = status.lines().find(|l| l.starts_with("VmHWM")).unwrap_or("");
@@ -267,16 +278,19 @@ fn main() -> std::process::ExitCode {
     for &voxel in &args.voxels {
         let mut tsdf =
             TsdfOptions::new().voxel_size(voxel).truncation(0.04).depth_range(0.3, 3.0).build().expect("options");
-        let mut times = Vec::new();
+        let (mut times, mut blocks_touched) = (Vec::new(), 0);
+        let cpu_before = cpu_seconds();
         pool.install(|| {
             for frame in &frames {
                 let t = Instant::now();
-                if let Err(e) = tsdf.integrate(&frame.observation(args.labels)) {
-                    eprintln!("frame skipped: {e}");
+                match tsdf.integrate(&frame.observation(args.labels)) {
+                    Ok(stats) => blocks_touched += stats.blocks_touched,
+                    Err(e) => eprintln!("frame skipped: {e}"),
                 }
                 times.push(t.elapsed().as_secs_f64() * 1000.0);
             }
         });
+        let cpu_ms = (cpu_seconds() - cpu_before) * 1000.0 / times.len().max(1) as f64;
         let mean = times.iter().sum::<f64>() / times.len().max(1) as f64;
         let max = times.iter().cloned().fold(0.0, f64::max);
         let mut sorted = times.clone();
@@ -284,9 +298,12 @@ fn main() -> std::process::ExitCode {
         let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
         // Open3D's `extract_voxel_point_cloud` criterion, so the counts compare.
         let near_surface = tsdf.voxels().filter(|(_, v)| v.weight > 0 && v.tsdf.abs() < 0.98).count();
+        // Voxels visited by the kernel, and of those the updates made (the sum of weights).
+        let visits = blocks_touched * cellflow_recon::BLOCK_VOXELS;
+        let updates: u64 = tsdf.voxels().map(|(_, v)| v.weight as u64).sum();
         if args.json {
             println!(
-                "{{\"tool\": \"cellflow\", \"voxel\": {voxel}, \"threads\": {threads}, \"frames\": {}, \"ms_per_frame\": {mean:.3}, \"ms_median\": {median:.3}, \"ms_max\": {max:.3}, \"blocks\": {}, \"voxels\": {}, \"near_surface_voxels\": {near_surface}, \"heap_bytes\": {}, \"bytes_per_voxel\": {:.3}, \"peak_rss_kb\": {}, \"rss_before_kb\": {rss_before_kb}}}",
+                "{{\"tool\": \"cellflow\", \"voxel\": {voxel}, \"threads\": {threads}, \"frames\": {}, \"ms_per_frame\": {mean:.3}, \"cpu_ms_per_frame\": {cpu_ms:.1}, \"ms_median\": {median:.3}, \"ms_max\": {max:.3}, \"blocks\": {}, \"voxels\": {}, \"near_surface_voxels\": {near_surface}, \"voxel_visits\": {visits}, \"voxel_updates\": {updates}, \"heap_bytes\": {}, \"bytes_per_voxel\": {:.3}, \"peak_rss_kb\": {}, \"rss_before_kb\": {rss_before_kb}}}",
                 frames.len(),
                 tsdf.block_count(),
                 tsdf.voxel_count(),

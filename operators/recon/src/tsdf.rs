@@ -267,8 +267,9 @@ struct FrustumBlocks {
 }
 
 impl FrustumBlocks {
-    /// Pixels `u0..u1` × `v0..v1`, depths `near..far` (m).
-    fn push_keys(&self, [u0, u1, v0, v1]: [usize; 4], near: f64, far: f64, out: &mut Vec<BlockKey>) {
+    /// The first and last block (inclusive) of the bounding box of pixels `u0..u1` × `v0..v1`
+    /// between depths `near..far` (m); `None` beyond the key space (nothing there can be stored).
+    fn block_box(&self, [u0, u1, v0, v1]: [usize; 4], near: f64, far: f64) -> Option<BlockBox> {
         let k = &self.intrinsics;
         let near = near.max(1e-3);
         let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
@@ -287,17 +288,72 @@ impl FrustumBlocks {
         }
         let first = lo.map(|x| (x * self.inv_block_len).floor());
         let last = hi.map(|x| (x * self.inv_block_len).floor());
-        let range = i32::MIN as f64..=i32::MAX as f64;
+        // Inside pack_key's range, so every key of the box packs.
+        let range = -(KEY_BIAS as f64)..=(KEY_BIAS - 1) as f64;
         if !first.iter().chain(&last).all(|x| range.contains(x)) {
-            return; // beyond the key space: nothing there can be stored
+            return None;
         }
-        let (first, last) = (first.map(|x| x as i32), last.map(|x| x as i32));
-        for x in first[0]..=last[0] {
-            for y in first[1]..=last[1] {
-                for z in first[2]..=last[2] {
-                    out.push([x, y, z]);
+        Some(BlockBox { first: first.map(|x| x as i32), last: last.map(|x| x as i32) })
+    }
+}
+
+/// An inclusive box of block keys.
+#[derive(Clone, Copy, Debug)]
+struct BlockBox {
+    first: BlockKey,
+    last: BlockKey,
+}
+
+/// Largest number of cells of the dense mark grid that deduplicates a frame's block boxes
+/// (16 Mi bytes); a frame whose boxes span more is deduplicated by sorting instead.
+const MAX_MARK_CELLS: usize = 1 << 24;
+
+/// The distinct keys of `boxes`, ordered by z, then y, then x, so the result (and so the slot
+/// order of new blocks) does not depend on thread timing.
+fn distinct_keys(boxes: &[BlockBox]) -> Vec<BlockKey> {
+    let Some(first) = boxes.first() else { return Vec::new() };
+    let (mut lo, mut hi) = (first.first, first.last);
+    for b in boxes {
+        for a in 0..3 {
+            lo[a] = lo[a].min(b.first[a]);
+            hi[a] = hi[a].max(b.last[a]);
+        }
+    }
+    let size = [0, 1, 2].map(|a| (hi[a] as i64 - lo[a] as i64 + 1) as usize);
+    let cells = size[0].checked_mul(size[1]).and_then(|c| c.checked_mul(size[2]));
+    match cells {
+        // Neighbouring tiles share most of their blocks: marking a dense grid costs one byte
+        // write per (duplicate) key, where sorting the duplicates cost most of the selection.
+        Some(cells) if cells <= MAX_MARK_CELLS => {
+            let mut marks = vec![false; cells];
+            for b in boxes {
+                for z in b.first[2]..=b.last[2] {
+                    for y in b.first[1]..=b.last[1] {
+                        let row = ((z - lo[2]) as usize * size[1] + (y - lo[1]) as usize) * size[0];
+                        let (x0, x1) = ((b.first[0] - lo[0]) as usize, (b.last[0] - lo[0]) as usize);
+                        marks[row + x0..=row + x1].fill(true);
+                    }
                 }
             }
+            let mut keys = Vec::new();
+            for (cell, _) in marks.iter().enumerate().filter(|(_, m)| **m) {
+                let (x, y, z) = (cell % size[0], cell / size[0] % size[1], cell / (size[0] * size[1]));
+                keys.push([lo[0] + x as i32, lo[1] + y as i32, lo[2] + z as i32]);
+            }
+            keys
+        }
+        _ => {
+            let mut keys: Vec<BlockKey> = boxes
+                .iter()
+                .flat_map(|b| {
+                    (b.first[2]..=b.last[2]).flat_map(move |z| {
+                        (b.first[1]..=b.last[1]).flat_map(move |y| (b.first[0]..=b.last[0]).map(move |x| [x, y, z]))
+                    })
+                })
+                .collect();
+            keys.sort_unstable_by_key(|k| [k[2], k[1], k[0]]);
+            keys.dedup();
+            keys
         }
     }
 }
@@ -318,6 +374,8 @@ struct FrameView<'a> {
     observation: &'a Observation<'a>,
     truncation: f32,
     ignore_label: Option<u16>,
+    /// The CPU runs AVX2 (checked once per frame).
+    avx2: bool,
 }
 
 impl Tsdf {
@@ -335,6 +393,7 @@ impl Tsdf {
             None => FrameScratch { intrinsics: k, multiplier: ray_multiplier(&k), depth: Vec::new() },
         };
         observation.depth_metres(self.options.depth_min as f32, self.options.depth_max as f32, &mut scratch.depth);
+        scratch.depth.push(0.0); // the padding pixel of `integrate_block`: no data
         let valid_pixels = scratch.depth.par_iter().filter(|&&d| d > 0.0).count();
         if valid_pixels == 0 {
             self.scratch = Some(scratch);
@@ -349,7 +408,7 @@ impl Tsdf {
         let stamp = self.integrations;
         let mut blocks_allocated = 0;
         for key in &keys {
-            let Some(packed) = pack_key(*key) else { continue };
+            let Some(packed) = pack_key(*key) else { continue }; // never: boxes are inside the key space
             let next = self.blocks.len() as u32;
             let slot = *self.index.entry(packed).or_insert(next);
             if slot == next {
@@ -374,6 +433,7 @@ impl Tsdf {
             observation,
             truncation: self.options.truncation as f32,
             ignore_label: self.options.ignore_label,
+            avx2: cpu_has_avx2(),
         };
         let camera_from_world = observation.world_from_camera.inverse();
         let (voxel_size, origin) = (self.options.voxel_size, Vector3::from(self.options.origin));
@@ -408,23 +468,19 @@ impl Tsdf {
             intrinsics: k,
         };
         let truncation = self.options.truncation;
-        let mut keys: Vec<BlockKey> = (0..h.div_ceil(TILE))
+        let boxes: Vec<BlockBox> = (0..h.div_ceil(TILE))
             .into_par_iter()
             .flat_map_iter(|tile_row| {
                 let mut local = Vec::new();
                 let (v0, v1) = (tile_row * TILE, ((tile_row + 1) * TILE).min(h));
                 for u0 in (0..w).step_by(TILE) {
                     let u1 = (u0 + TILE).min(w);
-                    // Depths are finite and ≥ 0 here (0 = no data), so plain comparisons do.
+                    // Depths are finite and ≥ 0 here (0 = no data); branch-free min / max.
                     let (mut near, mut far) = (f32::INFINITY, 0.0f32);
                     for v in v0..v1 {
                         for &d in &scratch.depth[v * w + u0..v * w + u1] {
-                            if d > 0.0 && d < near {
-                                near = d;
-                            }
-                            if d > far {
-                                far = d;
-                            }
+                            near = near.min(if d > 0.0 { d } else { f32::INFINITY });
+                            far = far.max(d);
                         }
                     }
                     if far == 0.0 {
@@ -432,26 +488,22 @@ impl Tsdf {
                     }
                     let (near, far) = (near as f64, far as f64);
                     if far - near <= TILE_DEPTH_SPAN {
-                        frustum.push_keys([u0, u1, v0, v1], near - truncation, far + truncation, &mut local);
+                        local.extend(frustum.block_box([u0, u1, v0, v1], near - truncation, far + truncation));
                         continue;
                     }
                     for v in v0..v1 {
                         for u in u0..u1 {
                             let d = scratch.depth[v * w + u] as f64;
                             if d > 0.0 {
-                                frustum.push_keys([u, u + 1, v, v + 1], d - truncation, d + truncation, &mut local);
+                                local.extend(frustum.block_box([u, u + 1, v, v + 1], d - truncation, d + truncation));
                             }
                         }
                     }
                 }
-                local.sort_unstable();
-                local.dedup();
                 local
             })
             .collect();
-        keys.par_sort_unstable();
-        keys.dedup();
-        keys
+        distinct_keys(&boxes)
     }
 
     /// The voxel at global index `index`, if its block is allocated.
@@ -560,8 +612,20 @@ fn voxel_of(block: &VoxelBlock, local: usize) -> Voxel {
     }
 }
 
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// Open3D's depth-to-ray-distance multiplier, computed the same way in `f32`:
-/// `sqrt(((u − cx)/fx)² + ((v − cy)/fy)² + 1)` at integer pixel (u, v).
+/// `sqrt(((u − cx)/fx)² + ((v − cy)/fy)² + 1)` at integer pixel (u, v), plus one padding
+/// entry after the last pixel.
 fn ray_multiplier(k: &Intrinsics) -> Vec<f32> {
     let (inv_fx, inv_fy) = (1.0 / k.fx as f32, 1.0 / k.fy as f32);
     let (cx, cy) = (k.cx as f32, k.cy as f32);
@@ -571,13 +635,45 @@ fn ray_multiplier(k: &Intrinsics) -> Vec<f32> {
         let y = (v as f32 - cy) * inv_fy;
         out.extend(xs.iter().map(|x| (x * x + y * y + 1.0).sqrt()));
     }
+    out.push(0.0); // the padding pixel of `integrate_block`
     out
 }
 
 /// The per-voxel update of the module docs, for the 512 voxels of one block. `base` is the
 /// camera-frame centre of the block's first voxel; `steps` has the camera-frame offsets of one
-/// voxel along world x, y, z as columns. Plain scalar arithmetic: this is the hot loop.
+/// voxel along world x, y, z as columns.
+///
+/// This is the hot loop. Dispatches once per block to a copy compiled for AVX2 when the CPU
+/// has it (the same IEEE operations in the same order, 8 lanes wide instead of 4: results are
+/// bit-identical to the baseline copy; no FMA contraction is enabled).
 fn integrate_block(block: &mut VoxelBlock, frame: &FrameView<'_>, base: Vector3<f32>, steps: nalgebra::Matrix3<f32>) {
+    #[cfg(target_arch = "x86_64")]
+    if frame.avx2 {
+        // SAFETY: `frame.avx2` is only true when `is_x86_feature_detected!("avx2")` said so.
+        unsafe { integrate_block_avx2(block, frame, base, steps) };
+        return;
+    }
+    integrate_block_body(block, frame, base, steps)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn integrate_block_avx2(
+    block: &mut VoxelBlock,
+    frame: &FrameView<'_>,
+    base: Vector3<f32>,
+    steps: nalgebra::Matrix3<f32>,
+) {
+    integrate_block_body(block, frame, base, steps)
+}
+
+#[inline(always)]
+fn integrate_block_body(
+    block: &mut VoxelBlock,
+    frame: &FrameView<'_>,
+    base: Vector3<f32>,
+    steps: nalgebra::Matrix3<f32>,
+) {
     let column = |c: usize| [steps[(0, c)], steps[(1, c)], steps[(2, c)]];
     let (sx, sy, sz) = (column(0), column(1), column(2));
     let base = [base.x, base.y, base.z];
@@ -586,44 +682,64 @@ fn integrate_block(block: &mut VoxelBlock, frame: &FrameView<'_>, base: Vector3<
     let (fx, fy, cx, cy) = (frame.fx, frame.fy, frame.cx, frame.cy);
     let truncation = frame.truncation;
     let inv_truncation = 1.0 / truncation;
+    let width = frame.width as u32;
+    // Index of the padding pixel after the image: depth 0 there, so "outside the image" needs
+    // no branch of its own.
+    let outside = (frame.width * frame.height) as u32;
     let geometry = &mut *block.geometry;
     let colour = frame.observation.colour;
     let labels = frame.observation.labels;
-    let (depth, multiplier) = (frame.depth, frame.multiplier);
-    let mut pixels = [usize::MAX; BLOCK_SIDE];
-    let mut depths = [0.0f32; BLOCK_SIDE];
+    let (depth, multiplier) = (&frame.depth[..=outside as usize], &frame.multiplier[..=outside as usize]);
+    let xs: [f32; BLOCK_SIDE] = std::array::from_fn(|x| x as f32);
     for z in 0..BLOCK_SIDE {
         for y in 0..BLOCK_SIDE {
             let (yf, zf) = (y as f32, z as f32);
             let row: [f32; 3] = std::array::from_fn(|a| base[a] + sy[a] * yf + sz[a] * zf);
-            // Phase 1, branch-free over the row so it vectorises: projection and pixel index.
+            // Phase 1, branch-free over the row so it vectorises: projection (eq. 4.5, with
+            // Open3D's +0.5 nearest-pixel rounding) and pixel index.
+            let mut pixels = [outside; BLOCK_SIDE];
+            let mut depths = [0.0f32; BLOCK_SIDE];
             for x in 0..BLOCK_SIDE {
-                let xf = x as f32;
-                let (px, py, pz) = (row[0] + sx[0] * xf, row[1] + sx[1] * xf, row[2] + sx[2] * xf);
+                let (px, py, pz) = (row[0] + sx[0] * xs[x], row[1] + sx[1] * xs[x], row[2] + sx[2] * xs[x]);
                 let u_f = px * fx / pz + cx + 0.5;
                 let v_f = py * fy / pz + cy + 0.5;
                 let inside = pz > 0.0 && u_f >= 0.0001 && u_f < safe_width && v_f >= 0.0001 && v_f < safe_height;
-                pixels[x] = if inside { v_f as usize * frame.width + u_f as usize } else { usize::MAX };
+                // Clamped before the conversion so the (saturating) casts stay cheap and the
+                // index stays in the image whatever `inside` says.
+                let (u, v) = (u_f.clamp(0.0, safe_width) as u32, v_f.clamp(0.0, safe_height) as u32);
+                pixels[x] = if inside { v * width + u } else { outside };
                 depths[x] = pz;
             }
-            // Phase 2: the updates of the voxels that project into the image.
+            // Phase 2, also branch-free: SDF along the ray (eq. 4.6), truncation (eq. 4.7) and
+            // the running average (eq. 4.8) of every voxel with data and sdf > −τ.
+            let first = local_index(0, y, z);
+            let mut updated = 0u32;
+            let mut old_weights = [0u16; BLOCK_SIDE];
             for x in 0..BLOCK_SIDE {
-                let pixel = pixels[x];
-                if pixel == usize::MAX {
-                    continue;
-                }
+                let pixel = pixels[x] as usize;
                 let d = depth[pixel];
-                if d <= 0.0 {
-                    continue;
-                }
                 let sdf = (d - depths[x]) * multiplier[pixel];
-                if sdf <= -truncation {
-                    continue;
-                }
-                let i = local_index(x, y, z);
+                let valid = d > 0.0 && sdf > -truncation;
                 let tsdf = (sdf * inv_truncation).min(1.0);
-                let w = geometry.weight[i] as f32;
-                geometry.tsdf[i] = (geometry.tsdf[i] * w + tsdf) / (w + 1.0);
+                let i = first + x;
+                let w = geometry.weight[i];
+                old_weights[x] = w;
+                let wf = w as f32;
+                let averaged = (geometry.tsdf[i] * wf + tsdf) / (wf + 1.0);
+                geometry.tsdf[i] = if valid { averaged } else { geometry.tsdf[i] };
+                geometry.weight[i] = w.saturating_add(valid as u16);
+                updated |= (valid as u32) << x;
+            }
+            if updated == 0 || (colour.is_none() && labels.is_none()) {
+                continue;
+            }
+            // Phase 3: colour and label evidence of the updated voxels only.
+            let mut lanes = updated;
+            while lanes != 0 {
+                let x = lanes.trailing_zeros() as usize;
+                lanes &= lanes - 1;
+                let (pixel, i) = (pixels[x] as usize, first + x);
+                let w = old_weights[x] as f32;
                 if let Some(colour) = &colour {
                     let rgb = colour.at(pixel);
                     let old = &mut geometry.colour[i];
@@ -634,12 +750,11 @@ fn integrate_block(block: &mut VoxelBlock, frame: &FrameView<'_>, base: Vector3<
                         old[c] = ((old[c] as f32 * w + rgb[c] as f32) * inv + 0.5) as u8;
                     }
                 }
-                geometry.weight[i] = geometry.weight[i].saturating_add(1);
-                if let Some(labels) = labels
-                    && tsdf < 1.0
-                {
+                if let Some(labels) = labels {
+                    // Inside the band (tsdf < 1, computed as in phase 2).
+                    let sdf = (depth[pixel] - depths[x]) * multiplier[pixel];
                     let label = labels[pixel];
-                    if label != NO_LABEL && Some(label) != frame.ignore_label {
+                    if sdf * inv_truncation < 1.0 && label != NO_LABEL && Some(label) != frame.ignore_label {
                         block.labels.get_or_insert_with(LabelBlock::empty).votes[i].vote(label);
                     }
                 }

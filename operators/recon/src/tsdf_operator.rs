@@ -2,16 +2,29 @@
 //! (with the frame's own pose and labels) and, when its inputs close, meshes the volume, emits
 //! it as a `cellflow/Mesh` (and writes it as PLY when `ply` is set), and emits the poses it
 //! integrated with as a TUM trajectory (`cellflow/Text`, camera-to-world, one line a frame).
+//!
+//! **Separate label images.** When the optional `labels` input is wired, semantic labels may
+//! come as `cellflow/Image` messages (`label16`, e.g. from a segmentation node) instead of
+//! inside the frames. Pairing rule: a label image belongs to the frame with the **same
+//! `timestamp_ns`** (the segmentation node stamps its output with its input's stamp). Frames
+//! are integrated in arrival order; a frame without labels of its own waits until its label
+//! image arrives, or until `label_wait` further messages (on either input) have arrived
+//! without it: then it is integrated without labels and a warning names it. A frame that
+//! carries labels is integrated with them at once. A label image whose size differs from the
+//! frame's depth, or that is not `label16`, is an error naming the node and the stamp: that
+//! frame is skipped. A label image no frame claims within `label_wait` messages is dropped
+//! with a warning. When the inputs close, waiting frames are integrated without labels.
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
 
-use cellflow_api::schemas::{RgbdFrameView, Text, type_names};
+use cellflow_api::schemas::{Encoding, ImageView, MessageBuf, RgbdFrameView, Text, type_names};
 use cellflow_api::{
     InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
     ParamType, Params, PortSpec, PortType,
 };
 
-use crate::{IntegrateError, LabelPalette, Observation, Tsdf, TsdfOptions, write_ply};
+use crate::{LabelPalette, Observation, Tsdf, TsdfOptions, write_ply};
 
 pub struct TsdfOperator {
     tsdf: Tsdf,
@@ -24,7 +37,33 @@ pub struct TsdfOperator {
     /// TUM lines of the integrated frames' poses.
     trajectory: String,
     last_timestamp_ns: u64,
+    pairing: LabelPairing,
 }
+
+/// Frames waiting for their label images, and label images waiting for their frames
+/// (the pairing rule of the module docs).
+struct LabelPairing {
+    /// The `labels` input is wired: frames without labels of their own wait for one.
+    wired: bool,
+    /// Messages (on either input) a frame waits for its label image.
+    wait: u64,
+    /// Messages received so far on either input.
+    received: u64,
+    frames: VecDeque<Arrived>,
+    labels: VecDeque<Arrived>,
+}
+
+/// A message and when (in [`LabelPairing::received`] counts) it arrived.
+struct Arrived {
+    message: MessageBuf,
+    timestamp_ns: u64,
+    at: u64,
+    /// For frames: it has no labels of its own and the `labels` input is wired.
+    needs_labels: bool,
+}
+
+/// Default of the `label_wait` parameter.
+const DEFAULT_LABEL_WAIT: i64 = 8;
 
 /// One TUM trajectory line `t tx ty tz qx qy qz qw` (camera-to-world).
 fn tum_line(timestamp_ns: u64, pose: &nalgebra::Isometry3<f64>) -> String {
@@ -69,6 +108,14 @@ impl Operator for TsdfOperator {
             PortType::Named(type_names::RGBD_FRAME),
             "registered colour + depth (+ label16 labels) with a world_from_camera pose; frames without one are skipped",
         ))
+        .input(
+            PortSpec::new(
+                "labels",
+                PortType::Named(type_names::IMAGE),
+                "optional label16 images, each paired with the frame of the same timestamp_ns",
+            )
+            .optional(),
+        )
         .output(PortSpec::new(
             "mesh",
             PortType::Named(type_names::MESH),
@@ -89,6 +136,12 @@ impl Operator for TsdfOperator {
             ParamType::Int { min: Some(0), max: None },
             0i64,
             "drop connected mesh pieces with fewer triangles than this (0 = keep all)",
+        ))
+        .param(ParamSpec::with_default(
+            "label_wait",
+            ParamType::Int { min: Some(0), max: None },
+            DEFAULT_LABEL_WAIT,
+            "with `labels` wired: messages a frame waits for its label image before it is integrated without",
         ))
         .param(ParamSpec::with_default(
             "semantic_colours",
@@ -114,7 +167,19 @@ impl Operator for TsdfOperator {
             Err(ParamError::Missing(_)) => false,
             other => other?,
         };
+        let wait = match params.usize("label_wait") {
+            Err(ParamError::Missing(_)) => DEFAULT_LABEL_WAIT as usize,
+            other => other?,
+        };
+        let pairing = LabelPairing {
+            wired: ctx.input_names.iter().any(|name| name == "labels"),
+            wait: wait as u64,
+            received: 0,
+            frames: VecDeque::new(),
+            labels: VecDeque::new(),
+        };
         Ok(TsdfOperator {
+            pairing,
             tsdf,
             node: ctx.node_id.clone(),
             ply: params.opt_path("ply"),
@@ -128,28 +193,36 @@ impl Operator for TsdfOperator {
     }
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
-        let frame = RgbdFrameView::parse(input.message)?;
-        // A bad frame is skipped with a message naming it; it never stops the map.
-        let result = Observation::from_frame(&frame, None)
-            .map_err(IntegrateError::from)
-            .and_then(|observation| self.tsdf.integrate(&observation));
-        match result {
-            Ok(_) => {
-                self.integrated += 1;
-                if let Some(pose) = frame.world_from_camera {
-                    self.trajectory.push_str(&tum_line(frame.timestamp_ns, &pose));
+        self.pairing.received += 1;
+        let at = self.pairing.received;
+        if input.port == "labels" {
+            match ImageView::parse(input.message) {
+                Ok(view) => self.pairing.labels.push_back(Arrived {
+                    message: input.message.clone(),
+                    timestamp_ns: view.timestamp_ns,
+                    at,
+                    needs_labels: false,
+                }),
+                Err(e) => {
+                    out.log(LogLevel::Warn, format!("{}: a `labels` message is not an image ({e}); dropped", self.node))
                 }
-                self.last_timestamp_ns = self.last_timestamp_ns.max(frame.timestamp_ns);
             }
-            Err(e) => {
-                self.skipped += 1;
-                out.log(LogLevel::Warn, format!("frame {} ({}) skipped: {e}", frame.index, frame.frame_id));
-            }
+        } else {
+            let frame = RgbdFrameView::parse(input.message)?;
+            let needs_labels = self.pairing.wired && frame.labels.is_none();
+            self.pairing.frames.push_back(Arrived {
+                message: input.message.clone(),
+                timestamp_ns: frame.timestamp_ns,
+                at,
+                needs_labels,
+            });
         }
+        self.release(out, false);
         Ok(())
     }
 
     fn on_stop(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        self.release(out, true);
         let mut mesh = self.tsdf.extract_mesh();
         if self.min_component > 0 {
             mesh.remove_small_components(self.min_component);
@@ -176,5 +249,127 @@ impl Operator for TsdfOperator {
         out.send("mesh", mesh.to_message("world", self.last_timestamp_ns)?)?;
         out.send("trajectory", Text::build(&self.trajectory, self.last_timestamp_ns))?;
         Ok(())
+    }
+}
+
+impl TsdfOperator {
+    /// Integrates the waiting frames that may go now, in arrival order (the pairing rule of
+    /// the module docs); with `closing`, all of them. Drops label images nobody claimed in time.
+    fn release(&mut self, out: &mut Outputs<'_>, closing: bool) {
+        while let Some(front) = self.pairing.frames.front() {
+            let matched = if front.needs_labels {
+                self.pairing.labels.iter().position(|l| l.timestamp_ns == front.timestamp_ns)
+            } else {
+                None
+            };
+            let timed_out = self.pairing.received - front.at >= self.pairing.wait;
+            if front.needs_labels && matched.is_none() && !timed_out && !closing {
+                break;
+            }
+            let frame = self.pairing.frames.pop_front().expect("front exists");
+            let labels = matched.and_then(|i| self.pairing.labels.remove(i));
+            if frame.needs_labels && labels.is_none() {
+                out.log(
+                    LogLevel::Warn,
+                    format!(
+                        "{}: no label image with stamp {} arrived within {} messages; frame integrated without labels",
+                        self.node, frame.timestamp_ns, self.pairing.wait
+                    ),
+                );
+            }
+            self.integrate(&frame.message, labels.as_ref().map(|l| &l.message), out);
+        }
+        while let Some(front) = self.pairing.labels.front() {
+            if !closing && self.pairing.received - front.at < self.pairing.wait {
+                break;
+            }
+            let stale = self.pairing.labels.pop_front().expect("front exists");
+            out.log(
+                LogLevel::Warn,
+                format!("{}: label image with stamp {} matched no frame; dropped", self.node, stale.timestamp_ns),
+            );
+        }
+    }
+
+    /// Integrates one frame, with `labels` (a `label16` image) replacing its own when given.
+    /// A bad frame is skipped with a message naming it; it never stops the map.
+    fn integrate(&mut self, message: &MessageBuf, labels: Option<&MessageBuf>, out: &mut Outputs<'_>) {
+        let frame = match RgbdFrameView::parse(message) {
+            Ok(frame) => frame,
+            Err(e) => {
+                self.skipped += 1;
+                out.log(LogLevel::Warn, format!("{}: a frame could not be read ({e}); skipped", self.node));
+                return;
+            }
+        };
+        let label_view = match labels.map(ImageView::parse).transpose() {
+            Ok(view) => view,
+            Err(e) => {
+                self.skipped += 1;
+                out.log(
+                    LogLevel::Error,
+                    format!(
+                        "{}: label image at stamp {} unreadable ({e}); frame skipped",
+                        self.node, frame.timestamp_ns
+                    ),
+                );
+                return;
+            }
+        };
+        let mut observation = match Observation::from_frame(&frame, None) {
+            Ok(observation) => observation,
+            Err(e) => {
+                self.skipped += 1;
+                out.log(LogLevel::Warn, format!("frame {} ({}) skipped: {e}", frame.index, frame.frame_id));
+                return;
+            }
+        };
+        if let Some(view) = &label_view {
+            let image = &view.image;
+            let (w, h) = (frame.depth.width(), frame.depth.height());
+            let pixels = match image.label16() {
+                Ok(pixels) if image.width() == w && image.height() == h => pixels,
+                Ok(_) => {
+                    self.skipped += 1;
+                    out.log(
+                        LogLevel::Error,
+                        format!(
+                            "{}: label image at stamp {} is {}x{} but the depth is {w}x{h}; frame skipped",
+                            self.node,
+                            frame.timestamp_ns,
+                            image.width(),
+                            image.height()
+                        ),
+                    );
+                    return;
+                }
+                Err(_) => {
+                    self.skipped += 1;
+                    out.log(
+                        LogLevel::Error,
+                        format!(
+                            "{}: label image at stamp {} is {}, not {}; frame skipped",
+                            self.node,
+                            frame.timestamp_ns,
+                            image.encoding().name(),
+                            Encoding::Label16.name()
+                        ),
+                    );
+                    return;
+                }
+            };
+            observation.labels = Some(pixels);
+        }
+        match self.tsdf.integrate(&observation) {
+            Ok(_) => {
+                self.integrated += 1;
+                self.trajectory.push_str(&tum_line(frame.timestamp_ns, &observation.world_from_camera));
+                self.last_timestamp_ns = self.last_timestamp_ns.max(frame.timestamp_ns);
+            }
+            Err(e) => {
+                self.skipped += 1;
+                out.log(LogLevel::Warn, format!("frame {} ({}) skipped: {e}", frame.index, frame.frame_id));
+            }
+        }
     }
 }
