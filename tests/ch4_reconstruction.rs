@@ -1,9 +1,16 @@
-//! `graphs/ch4_reconstruction.yaml` end to end on a small simulated cell this test writes
-//! (camera/sim's scene `graphs/scenes/cell.yaml` at 160x120, noisy depth, ground-truth poses):
-//! every output file is there, the mesh lies within millimetres of the true surfaces
-//! (Chamfer: accuracy against the analytic scene, completeness against the visible true
-//! surface), and objects.json names the scene's objects inside their true boxes, the two
-//! chairs as two instances.
+//! `graphs/ch4_reconstruction.yaml` end to end, through the real registry and graph files:
+//!
+//! - on the bundled noisy sequence (`graphs/data/cell_small`) with ESTIMATED poses
+//!   (`recon/fragments`, first pose anchored to the ground truth): ATE RMSE of `trajectory.txt`
+//!   against `groundtruth.txt` (no alignment: the anchor puts both in one frame) and Chamfer
+//!   accuracy / completeness against the true scene (`scene_mesh.ply`'s surfaces, evaluated
+//!   exactly from `graphs/scenes/cell.yaml`) within stated bounds — a prefix in the default
+//!   (debug) run, the whole sequence at the graph's 3/512 m voxels under `--ignored`;
+//! - with ground-truth poses (`tests/graphs/ok/ch4_ground_truth_poses.yaml`) on a small cell
+//!   this test writes: every output file is there, the mesh lies within millimetres of the true
+//!   surfaces, objects.json names the scene's objects inside their true boxes (the two chairs
+//!   as two instances) and the obstacle map's free cells are free; and Chamfer <= 3 mm on clean
+//!   frames at 3/512 m voxels (`--ignored`).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -11,7 +18,7 @@ use std::time::Instant;
 
 use cellflow_camera::sim::{Scene, Solid};
 use cellflow_cli::builtin_registry;
-use cellflow_engine::executor::{Executor, Outcome};
+use cellflow_engine::executor::{Executor, Outcome, RunReport};
 use cellflow_engine::loader::{GraphSource, load_graph};
 use cellflow_engine::overrides::Override;
 use cellflow_tests::repo_root;
@@ -20,13 +27,64 @@ use nalgebra::{Point3, Vector3};
 /// Coarser than the graph's 3/512 m so the debug-build test takes seconds, not minutes.
 const VOXEL: f64 = 0.015;
 
-fn run(graph: &Path, overrides: &[String]) {
+fn main_graph() -> std::path::PathBuf {
+    repo_root().join("graphs/ch4_reconstruction.yaml")
+}
+
+fn ground_truth_graph() -> std::path::PathBuf {
+    repo_root().join("tests/graphs/ok/ch4_ground_truth_poses.yaml")
+}
+
+/// The scene the bundled sequence was written from (its README.md has the command).
+fn bundled_scene() -> Scene {
+    let mut scene = Scene::load(&repo_root().join("graphs/scenes/cell.yaml")).unwrap().with_image_size(160, 120);
+    scene.frames = 100;
+    scene
+}
+
+/// TUM trajectory lines: (time stamp in ns, position).
+fn read_positions(path: &Path) -> Vec<(u64, Vector3<f64>)> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| {
+            let fields: Vec<&str> = l.split_whitespace().collect();
+            assert_eq!(fields.len(), 8, "{}: not a TUM pose line: {l}", path.display());
+            let stamp = cellflow_camera::tum::parse_stamp(fields[0]).expect("time stamp");
+            let xyz: Vec<f64> = fields[1..4].iter().map(|v| v.parse().unwrap()).collect();
+            (stamp, Vector3::new(xyz[0], xyz[1], xyz[2]))
+        })
+        .collect()
+}
+
+/// ATE RMSE (m) of `estimated` against `truth`, pairing time stamps within 1 ms, without
+/// alignment; and how many poses were paired.
+fn ate_rmse(estimated: &Path, truth: &Path) -> (f64, usize) {
+    let truth = read_positions(truth);
+    let mut squared = 0.0;
+    let mut paired = 0;
+    for (stamp, p) in read_positions(estimated) {
+        let (_, q) = truth.iter().min_by_key(|(t, _)| t.abs_diff(stamp)).expect("ground truth");
+        let nearest = truth.iter().map(|(t, _)| t.abs_diff(stamp)).min().unwrap();
+        assert!(nearest < 1_000_000, "no ground truth within 1 ms of {stamp}");
+        squared += (p - q).norm_squared();
+        paired += 1;
+    }
+    ((squared / paired.max(1) as f64).sqrt(), paired)
+}
+
+/// Measured (see the report in docs/benchmarks.md) plus margin.
+const PREFIX_BOUNDS: EstimateBounds = EstimateBounds { frames: 12, ate: 0.02, accuracy: 0.01, completeness: 0.02 };
+const FULL_BOUNDS: EstimateBounds = EstimateBounds { frames: 100, ate: 0.02, accuracy: 0.01, completeness: 0.02 };
+
+fn run(graph: &Path, overrides: &[String]) -> RunReport {
     let registry = builtin_registry();
     let overrides: Vec<Override> = overrides.iter().map(|o| Override::parse(o).unwrap()).collect();
     let graph = load_graph(&GraphSource::read(graph).unwrap(), &registry, &overrides)
         .unwrap_or_else(|d| panic!("graph does not check: {d:?}"));
     let report = Executor::new(&graph, &registry).start().expect("graph starts").wait();
     assert!(matches!(report.outcome, Outcome::Completed), "{:?}", report.outcome);
+    report
 }
 
 /// Vertices hashed into cubes of `cell` m, for nearest-neighbour queries within one cell.
@@ -68,9 +126,15 @@ impl PointGrid {
 }
 
 /// The mesh's vertices, its mean accuracy (every `stride`-th vertex's distance to the exact
-/// scene) and mean completeness (the true surface each frame sees nearer than `depth_max`,
-/// every 4th pixel, against the nearest mesh vertex, capped at 5 cm), in metres.
-fn chamfer_terms(scene: &Scene, out: &Path, stride: usize, depth_max: f64) -> (Vec<Point3<f64>>, f64, f64) {
+/// scene) and mean completeness (the true surface each of the first `frames` frames sees nearer
+/// than `depth_max`, every 4th pixel, against the nearest mesh vertex, capped at 5 cm), in metres.
+fn chamfer_terms(
+    scene: &Scene,
+    frames: usize,
+    out: &Path,
+    stride: usize,
+    depth_max: f64,
+) -> (Vec<Point3<f64>>, f64, f64) {
     // Accuracy: every mesh vertex against the exact scene.
     let ply = std::fs::File::open(out.join("mesh.ply")).unwrap();
     let mesh = cellflow_io::ply_reader::read_ply(std::io::BufReader::new(ply)).unwrap();
@@ -84,7 +148,7 @@ fn chamfer_terms(scene: &Scene, out: &Path, stride: usize, depth_max: f64) -> (V
     let grid = PointGrid::new(&vertices, 0.05);
     let k = scene.intrinsics;
     let mut completeness = Vec::new();
-    for pose in scene.trajectory() {
+    for pose in scene.trajectory().into_iter().take(frames) {
         let exact = scene.render_exact(&pose);
         for v in (0..k.height as usize).step_by(4) {
             for u in (0..k.width as usize).step_by(4) {
@@ -102,7 +166,7 @@ fn chamfer_terms(scene: &Scene, out: &Path, stride: usize, depth_max: f64) -> (V
 }
 
 #[test]
-fn ch4_reconstruction_maps_a_simulated_cell() {
+fn ch4_with_ground_truth_poses_maps_a_simulated_cell() {
     let scene = Scene::load(&repo_root().join("graphs/scenes/cell.yaml")).unwrap().with_image_size(160, 120);
     let mut scene = scene;
     scene.frames = 8;
@@ -112,7 +176,7 @@ fn ch4_reconstruction_maps_a_simulated_cell() {
 
     let started = Instant::now();
     run(
-        &repo_root().join("graphs/ch4_reconstruction.yaml"),
+        &ground_truth_graph(),
         &[
             format!("camera.path={}", data.path().display()),
             format!("save.dir={}", out.path().display()),
@@ -125,7 +189,7 @@ fn ch4_reconstruction_maps_a_simulated_cell() {
         assert!(out.path().join(file).is_file(), "{file} missing");
     }
 
-    let (vertices, mean_accuracy, mean_completeness) = chamfer_terms(&scene, out.path(), 7, 2.4);
+    let (vertices, mean_accuracy, mean_completeness) = chamfer_terms(&scene, 8, out.path(), 7, 2.4);
     let chamfer = 0.5 * (mean_accuracy + mean_completeness);
     eprintln!(
         "ch4 at {VOXEL} m voxels, {} vertices, {seconds:.1} s: accuracy {:.2} mm, completeness {:.2} mm, Chamfer {:.2} mm",
@@ -235,31 +299,73 @@ fn ch4_reconstruction_maps_a_simulated_cell() {
     assert_eq!(trajectory.lines().count(), 8);
 }
 
-/// The bundled graph as shipped (3/512 m voxels) on the bundled 20-frame 320x240 cell: prints
-/// the numbers the report quotes. Minutes in a debug build:
-/// `cargo test --release -p cellflow-tests --test ch4_reconstruction -- --ignored --nocapture`.
-#[test]
-#[ignore = "full-resolution run; use --release"]
-fn bundled_cell_at_open3d_voxels() {
-    let mut scene = Scene::load(&repo_root().join("graphs/scenes/cell.yaml")).unwrap().with_image_size(320, 240);
-    scene.frames = 20;
+/// Estimated poses on the bundled noisy sequence, measured; bounds = what was measured plus
+/// margin (see `estimated_poses_on_the_bundled_cell`).
+struct EstimateBounds {
+    frames: usize,
+    ate: f64,
+    accuracy: f64,
+    completeness: f64,
+}
+
+fn check_estimated_poses(overrides: &[String], bounds: &EstimateBounds, stride: usize) {
+    let scene = bundled_scene();
+    let data = repo_root().join("graphs/data/cell_small");
     let out = tempfile::tempdir().unwrap();
+    let mut all = vec![format!("save.dir={}", out.path().display())];
+    all.extend_from_slice(overrides);
     let started = Instant::now();
-    run(&repo_root().join("graphs/ch4_reconstruction.yaml"), &[format!("save.dir={}", out.path().display())]);
+    run(&main_graph(), &all);
     let seconds = started.elapsed().as_secs_f64();
-    let (vertices, accuracy, completeness) = chamfer_terms(&scene, out.path(), 1, 2.9);
+    let (ate, paired) = ate_rmse(&out.path().join("trajectory.txt"), &data.join("groundtruth.txt"));
+    assert_eq!(paired, bounds.frames, "trajectory.txt has a pose per frame");
+    let (vertices, accuracy, completeness) = chamfer_terms(&scene, bounds.frames, out.path(), stride, 2.9);
     eprintln!(
-        "bundled cell at 3/512 m: {} vertices, {seconds:.1} s: accuracy {:.2} mm, completeness {:.2} mm, Chamfer {:.2} mm",
+        "estimated poses, {} frames, {} vertices, {seconds:.1} s: ATE RMSE {:.2} mm, accuracy {:.2} mm, completeness {:.2} mm, Chamfer {:.2} mm",
+        bounds.frames,
         vertices.len(),
+        ate * 1e3,
         accuracy * 1e3,
         completeness * 1e3,
         0.5 * (accuracy + completeness) * 1e3
     );
-    assert!(accuracy < 0.005 && completeness < 0.01);
+    assert!(ate <= bounds.ate, "ATE RMSE {:.2} mm above {:.1} mm", ate * 1e3, bounds.ate * 1e3);
+    assert!(accuracy <= bounds.accuracy, "accuracy {:.2} mm above {:.1} mm", accuracy * 1e3, bounds.accuracy * 1e3);
+    assert!(
+        completeness <= bounds.completeness,
+        "completeness {:.2} mm above {:.1} mm",
+        completeness * 1e3,
+        bounds.completeness * 1e3
+    );
 }
 
-/// The same cell without sensor noise (the issue's clean-sequence check, ground-truth poses,
-/// 3/512 m voxels): `--ignored` as above.
+/// The shipped graph on the first frames of the bundled sequence, sized for a debug build:
+/// coarse voxels and no keyframe loop closures (their FPFH + RANSAC fallback takes minutes
+/// unoptimised), so the poses are the fragments' odometry chain through the pose graph.
+#[test]
+fn estimated_poses_on_a_prefix_of_the_bundled_cell() {
+    let frames = PREFIX_BOUNDS.frames;
+    check_estimated_poses(
+        &[
+            format!("camera.max_frames={frames}"),
+            "fragments.keyframe_interval=1000".into(),
+            format!("tsdf.voxel={VOXEL}"),
+        ],
+        &PREFIX_BOUNDS,
+        7,
+    );
+}
+
+/// The shipped graph as it is on the whole bundled sequence:
+/// `cargo test --release -p cellflow-tests --test ch4_reconstruction -- --ignored --nocapture`.
+#[test]
+#[ignore = "the whole sequence at 3/512 m voxels: minutes in a debug build, use --release"]
+fn estimated_poses_on_the_bundled_cell() {
+    check_estimated_poses(&[], &FULL_BOUNDS, 1);
+}
+
+/// The cell without sensor noise (the issue's clean-sequence check: ground-truth poses,
+/// 3/512 m voxels, 20 frames at 320x240 this test writes): `--ignored` as above.
 #[test]
 #[ignore = "full-resolution run; use --release"]
 fn clean_cell_at_open3d_voxels() {
@@ -269,10 +375,10 @@ fn clean_cell_at_open3d_voxels() {
     let (data, out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     scene.write_sequence(data.path()).unwrap();
     run(
-        &repo_root().join("graphs/ch4_reconstruction.yaml"),
+        &ground_truth_graph(),
         &[format!("camera.path={}", data.path().display()), format!("save.dir={}", out.path().display())],
     );
-    let (vertices, accuracy, completeness) = chamfer_terms(&scene, out.path(), 1, 2.9);
+    let (vertices, accuracy, completeness) = chamfer_terms(&scene, 20, out.path(), 1, 2.9);
     eprintln!(
         "clean cell at 3/512 m: {} vertices: accuracy {:.2} mm, completeness {:.2} mm, Chamfer {:.2} mm",
         vertices.len(),
@@ -281,4 +387,85 @@ fn clean_cell_at_open3d_voxels() {
         0.5 * (accuracy + completeness) * 1e3
     );
     assert!(0.5 * (accuracy + completeness) < 0.003);
+}
+
+/// Copies the first `frames` frames of the bundled sequence (lists, images, ground truth,
+/// intrinsics) into `dir`; returns their colour and depth files.
+fn copy_bundled_prefix(dir: &Path, frames: usize) -> Vec<(std::path::PathBuf, std::path::PathBuf)> {
+    let from = repo_root().join("graphs/data/cell_small");
+    for file in ["groundtruth.txt", "intrinsics.json", "classes.txt"] {
+        std::fs::copy(from.join(file), dir.join(file)).unwrap();
+    }
+    let mut pairs = Vec::new();
+    let mut associations = String::new();
+    for folder in ["rgb", "depth", "labels"] {
+        std::fs::create_dir_all(dir.join(folder)).unwrap();
+    }
+    let text = std::fs::read_to_string(from.join("associations.txt")).unwrap();
+    for line in text.lines().filter(|l| !l.starts_with('#')).take(frames) {
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        let (rgb, depth) = (fields[1], fields[3]);
+        for file in [rgb, depth, &rgb.replacen("rgb/", "labels/", 1)] {
+            std::fs::copy(from.join(file), dir.join(file)).unwrap();
+        }
+        associations.push_str(line);
+        associations.push('\n');
+        pairs.push((dir.join(rgb), dir.join(depth)));
+    }
+    std::fs::write(dir.join("associations.txt"), &associations).unwrap();
+    let list = |column: usize| -> String {
+        associations
+            .lines()
+            .map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                format!("{} {}\n", f[column], f[column + 1])
+            })
+            .collect()
+    };
+    std::fs::write(dir.join("rgb.txt"), list(0)).unwrap();
+    std::fs::write(dir.join("depth.txt"), list(2)).unwrap();
+    pairs
+}
+
+/// Issue 4's bad input through the shipped graph (estimated poses): a corrupt colour file, a
+/// depth PNG of 8 bits, an all-zero depth frame. Each unreadable frame is reported by the camera
+/// naming its file and skipped; the all-zero frame reaches the fragments, whose odometry fails
+/// on it (reported in their log; it keeps the previous pose), and the TSDF, which integrates
+/// nothing from it and leaves it out of trajectory.txt; the run completes with a map.
+#[test]
+fn bad_frames_are_skipped_or_marked_never_a_panic() {
+    use cellflow_camera::png_codec;
+    let (data, out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let files = copy_bundled_prefix(data.path(), 6);
+    std::fs::write(&files[1].0, b"not a PNG at all").unwrap();
+    png_codec::write_mono8(&files[3].1, 160, 120, &[100; 160 * 120]).unwrap();
+    png_codec::write_gray16(&files[4].1, 160, 120, &[0; 160 * 120]).unwrap();
+    let report = run(
+        &main_graph(),
+        &[
+            format!("camera.path={}", data.path().display()),
+            format!("save.dir={}", out.path().display()),
+            format!("tsdf.voxel={VOXEL}"),
+            // No loop closures: this is about the frames, and RANSAC is slow unoptimised.
+            "fragments.keyframe_interval=1000".into(),
+        ],
+    );
+    let camera = report.node("camera").unwrap();
+    assert_eq!(camera.errors, 2, "{camera:?}");
+    assert_eq!(camera.messages_out, 4, "{camera:?}");
+    let last = camera.last_error.as_deref().unwrap();
+    assert!(last.contains("frame 3 skipped") && last.contains(&files[3].1.display().to_string()), "{last}");
+    let tsdf = report.node("tsdf").unwrap();
+    assert_eq!((tsdf.errors, tsdf.messages_in), (0, 4), "{tsdf:?}");
+    let trajectory = std::fs::read_to_string(out.path().join("trajectory.txt")).unwrap();
+    assert_eq!(trajectory.lines().filter(|l| !l.starts_with('#')).count(), 3, "{trajectory}");
+    assert!(out.path().join("mesh.ply").is_file());
+    // A frame file that is missing altogether: the sequence is refused before anything is
+    // replayed, naming the file.
+    std::fs::remove_file(&files[2].0).unwrap();
+    let registry = builtin_registry();
+    let overrides = [Override::parse(&format!("camera.path={}", data.path().display())).unwrap()];
+    let graph = load_graph(&GraphSource::read(&main_graph()).unwrap(), &registry, &overrides).unwrap();
+    let err = Executor::new(&graph, &registry).start().err().expect("a missing frame file is refused").to_string();
+    assert!(err.contains(&files[2].0.file_name().unwrap().to_string_lossy().to_string()), "{err}");
 }

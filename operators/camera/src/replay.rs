@@ -215,7 +215,12 @@ impl Operator for Replay {
         let index = self.next;
         let frame = &self.sequence.frames()[index];
         let (k, scale) = (self.intrinsics, self.depth_scale);
-        let images = TumSequence::read_images(frame, Some((k.width, k.height))).map_err(other)?;
+        // Advance first: a frame that cannot be read (missing, corrupt, another size or bit
+        // depth) is reported — the error names its file — and skipped; the next poll replays
+        // the next frame instead of failing on this one again.
+        self.next += 1;
+        let images = TumSequence::read_images(frame, Some((k.width, k.height)))
+            .map_err(|e| OperatorError::BadInput(format!("frame {index} skipped: {e}")))?;
         let mut builder = RgbdFrame::new(k, Encoding::Rgb8, Encoding::Depth16, scale)
             .index(index as u64)
             .frame_id(FRAME_ID)
@@ -231,7 +236,6 @@ impl Operator for Replay {
         builder.build_in_from(buffer.bytes_mut(), &images.colour, bytemuck::cast_slice(&images.depth), labels)?;
         out.send_loan("rgbd", buffer)?;
 
-        self.next += 1;
         self.sent += 1;
         out.progress(self.sent, Some(self.total));
         Ok(if self.next >= self.end { SourceState::Done } else { SourceState::Continue })
