@@ -7,8 +7,8 @@
 #
 # Environment: MESSAGES (timed samples per size, default 1000; fewer for large payloads, see
 # below), POOL (dora's shared_memory_pool_size, default 256MB), SPIN_US (how long cellflow's
-# receiver polls before it sleeps, default 0 = the default of every edge). Results land in
-# ./results/.
+# receiver polls before it sleeps, default 0 = the default of every edge), CELLFLOW_BIN (a
+# `cellflow` binary to use instead of building the workspace's). Results land in ./results/.
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -30,8 +30,12 @@ dora="$here/.venv/bin/dora"
 
 echo "== building the dora nodes (dora-node-api 1.1.0) and cellflow (release)"
 (cd "$here" && CARGO_TARGET_DIR="$here/target" cargo build --release --quiet)
-(cd "$root" && cargo build --release --quiet -p cellflow-cli)
-cellflow="$root/target/release/cellflow"
+if [[ -n "${CELLFLOW_BIN:-}" ]]; then
+    cellflow="$CELLFLOW_BIN"
+else
+    (cd "$root" && cargo build --release --quiet -p cellflow-cli)
+    cellflow="$root/target/release/cellflow"
+fi
 
 # Bytes of one size spelled like `64KiB`.
 to_bytes() {
@@ -46,6 +50,7 @@ to_bytes() {
     esac
 }
 
+load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
 echo "== cellflow: cellflow bench --cross-process --sizes $sizes --messages $messages --spin-us $spin_us"
 "$cellflow" bench --cross-process --json --sizes "$sizes" --messages "$messages" --throughput-messages 20000 \
     --spin-us "$spin_us" > "$results/cellflow.json"
@@ -74,4 +79,8 @@ for size_text in "${size_list[@]}"; do
 done
 
 echo
-"$here/target/release/dora-bench-report" "$results/cellflow.json" "${dora_results[@]}" | tee "$results/side-by-side.txt"
+{
+    "$here/target/release/dora-bench-report" "$results/cellflow.json" "${dora_results[@]}"
+    # Other work on the machine changes every number here: say how busy it was.
+    echo "load average (1, 5, 15 min): before $load_before, after $(cut -d' ' -f1-3 /proc/loadavg)"
+} | tee "$results/side-by-side.txt"

@@ -14,7 +14,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::{EventId, PortFactory};
+use iceoryx2::prelude::{EventId, FileDescriptorBased, PortFactory};
 use iceoryx2::sample::Sample;
 
 use super::counters::ShmEdgeCounters;
@@ -77,6 +77,8 @@ pub struct ShmReceiver {
     edge: String,
     subscriber: Arc<Subscriber<ShmService, [u8], SequenceHeader>>,
     listener: Listener<ShmService>,
+    /// The listener's socket, polled to sleep until a wake-up (see `sleep_until_woken`).
+    wake_fd: i32,
     services: EdgeServices,
     keeper: Option<ConnectionKeeper>,
     /// The sender of the last message, and that message's sequence number.
@@ -100,6 +102,8 @@ impl ShmParticipant {
                 .map_err(|e| port_error("subscriber", e.to_string()))?,
         );
         let listener = services.wake.listener_builder().create().map_err(|e| port_error("listener", e.to_string()))?;
+        // SAFETY: only polled, never closed here; the descriptor lives as long as the listener.
+        let wake_fd = unsafe { listener.file_descriptor().native_handle() };
         let hellos = services
             .handshake
             .listener_builder()
@@ -116,6 +120,7 @@ impl ShmParticipant {
             edge: edge.to_string(),
             subscriber,
             listener,
+            wake_fd,
             services,
             keeper: Some(keeper),
             last: None,
@@ -142,7 +147,7 @@ impl ShmReceiver {
 
     /// Takes the next queued message without waiting.
     pub fn try_recv(&mut self) -> Result<MessageBuf, ShmRecvError> {
-        self.drain_events(Duration::ZERO)?;
+        self.drain_events()?;
         match self.take()? {
             Some(message) => Ok(message),
             None if self.sender_ended => Err(ShmRecvError::Closed),
@@ -155,13 +160,23 @@ impl ShmReceiver {
     pub fn recv_timeout(&mut self, timeout: Duration) -> Result<MessageBuf, ShmRecvError> {
         let deadline = Instant::now() + timeout;
         loop {
+            // Woken (or called) with a message queued: hand it out at once. The wake-up events
+            // that announced it are drained on the next call, off the message's way in: after a
+            // large payload was written every system call costs several microseconds, and
+            // draining them first took three (docs/benchmarks.md, cross-process edges).
+            if let Some(message) = self.take()? {
+                return Ok(message);
+            }
+            // Drain, look again, then sleep: a message sent after the drain raises a new
+            // wake-up; one sent before it is found by the second look.
+            self.drain_events()?;
             if let Some(message) = self.take()? {
                 return Ok(message);
             }
             if self.sender_ended {
-                // The end event may overtake nothing: it is sent after the last message, and
-                // that message was queued before the event was raised. Look once more.
-                return self.take()?.ok_or(ShmRecvError::Closed);
+                // The end event overtakes nothing: it is raised after the last message was
+                // queued, and the queue was looked at after the event was drained.
+                return Err(ShmRecvError::Closed);
             }
             let remaining = deadline.saturating_duration_since(Instant::now());
             if remaining.is_zero() {
@@ -170,8 +185,25 @@ impl ShmReceiver {
             if !self.spin.is_zero() && self.poll_until(Instant::now() + self.spin.min(remaining)) {
                 continue;
             }
-            self.drain_events(remaining)?;
+            self.sleep_until_woken(remaining)?;
         }
+    }
+
+    /// Sleeps until the wake-up socket is readable or `timeout` has passed, without reading it
+    /// (one `poll(2)`; iceoryx2's own timed wait adds `fcntl` and `setsockopt` calls around its
+    /// receive and reads the socket empty before it returns).
+    fn sleep_until_woken(&self, timeout: Duration) -> Result<(), ShmRecvError> {
+        let millis = i32::try_from(timeout.as_nanos().div_ceil(1_000_000)).unwrap_or(i32::MAX);
+        let mut socket = libc::pollfd { fd: self.wake_fd, events: libc::POLLIN, revents: 0 };
+        // SAFETY: one valid `pollfd`; `wake_fd` stays open as long as `self.listener` lives.
+        let polled = unsafe { libc::poll(&mut socket, 1, millis) };
+        if polled < 0 {
+            let error = std::io::Error::last_os_error();
+            if error.kind() != std::io::ErrorKind::Interrupted {
+                return Err(ShmRecvError::Transport(format!("waiting on the wake-up event: {error}")));
+            }
+        }
+        Ok(())
     }
 
     /// Polls the queue until `until`; `true` as soon as something is there (see [`EdgeSpec::spin`]).
@@ -187,8 +219,8 @@ impl ShmReceiver {
         }
     }
 
-    /// Waits up to `timeout` for wake-up events and notes an end of stream.
-    fn drain_events(&mut self, timeout: Duration) -> Result<(), ShmRecvError> {
+    /// Takes the wake-up events that have arrived, without waiting, and notes an end of stream.
+    fn drain_events(&mut self) -> Result<(), ShmRecvError> {
         let mut ended = false;
         let mut data = false;
         let on_event = |activation: iceoryx2::prelude::EventActivation| match activation.id.as_value() {
@@ -196,12 +228,9 @@ impl ShmReceiver {
             event_ids::DATA => data = true,
             _ => {}
         };
-        let waited = if timeout.is_zero() {
-            self.listener.try_wait(on_event)
-        } else {
-            self.listener.timed_wait(on_event, timeout)
-        };
-        waited.map_err(|e| ShmRecvError::Transport(format!("waiting on the wake-up event: {e:?}")))?;
+        self.listener
+            .try_wait(on_event)
+            .map_err(|e| ShmRecvError::Transport(format!("waiting on the wake-up event: {e:?}")))?;
         if data {
             // A new sender (a restarted process) after an end: the stream goes on.
             self.sender_ended = false;
