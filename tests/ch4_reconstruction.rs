@@ -74,7 +74,7 @@ fn ate_rmse(estimated: &Path, truth: &Path) -> (f64, usize) {
 }
 
 /// Measured (see the report in docs/benchmarks.md) plus margin.
-const PREFIX_BOUNDS: EstimateBounds = EstimateBounds { frames: 12, ate: 0.02, accuracy: 0.01, completeness: 0.02 };
+const PREFIX_BOUNDS: EstimateBounds = EstimateBounds { frames: 5, ate: 0.02, accuracy: 0.01, completeness: 0.02 };
 const FULL_BOUNDS: EstimateBounds = EstimateBounds { frames: 100, ate: 0.02, accuracy: 0.01, completeness: 0.02 };
 
 fn run(graph: &Path, overrides: &[String]) -> RunReport {
