@@ -14,6 +14,8 @@
 //!   RANSAC global registration.
 //! - [`pose_graph`]: multiway registration, Levenberg–Marquardt with a line process (faer).
 //! - [`fragments`]: the fragment stage of §4.2.1 (odometry + loop-closure edges, multiway).
+//! - [`fragment_registration`]: the second stage (fragments registered to each other: global
+//!   registration, point-to-plane ICP, multiway, twice).
 //! - The operator `recon/tsdf` ([`TsdfOperator`], `tsdf_operator.rs`), a thin wrapper; it emits
 //!   a `cellflow/Mesh` (`mesh_message.rs` converts) and the TUM trajectory it integrated with.
 //! - [`obstacle_map`] (§4.2.1's robot-sized obstacle map, ROS map_server grid) and its operator
@@ -27,6 +29,7 @@
 //! The algorithms are plain types and functions, usable without the runtime.
 
 mod cube_cases;
+pub mod fragment_registration;
 pub mod fragments;
 mod fragments_operator;
 mod label_votes;
