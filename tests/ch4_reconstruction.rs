@@ -73,12 +73,12 @@ fn ate_rmse(estimated: &Path, truth: &Path) -> (f64, usize) {
     ((squared / paired.max(1) as f64).sqrt(), paired)
 }
 
-/// Bounds = measured plus margin (2026-12-13, this code; ATE and accuracy were also checked
-/// with Open3D against scene_mesh.ply). Prefix (5 frames, 1.5 cm voxels, odometry chain):
-/// ATE 0.46 mm, accuracy 4.1 mm. Whole sequence (100 frames, 3/512 m voxels, loop closures):
-/// ATE 4.3 mm (max 7.3 mm), accuracy 3.1 mm.
-const PREFIX_BOUNDS: EstimateBounds = EstimateBounds { frames: 5, ate: 0.003, accuracy: 0.007, completeness: 0.015 };
-const FULL_BOUNDS: EstimateBounds = EstimateBounds { frames: 100, ate: 0.008, accuracy: 0.005, completeness: 0.012 };
+/// Bounds = measured plus margin (2026-12-13, release build; ATE and accuracy also checked with
+/// Open3D against scene_mesh.ply). Prefix (5 frames, 1.5 cm voxels, odometry chain): ATE
+/// 0.46 mm, accuracy 4.1 mm, completeness 6.4 mm. Whole sequence (100 frames, 3/512 m voxels,
+/// loop closures): ATE 4.3 mm (max 7.3 mm), accuracy 3.1 mm, completeness 3.2 mm.
+const PREFIX_BOUNDS: EstimateBounds = EstimateBounds { frames: 5, ate: 0.003, accuracy: 0.007, completeness: 0.010 };
+const FULL_BOUNDS: EstimateBounds = EstimateBounds { frames: 100, ate: 0.008, accuracy: 0.005, completeness: 0.006 };
 
 fn run(graph: &Path, overrides: &[String]) -> RunReport {
     let registry = builtin_registry();
