@@ -11,7 +11,9 @@ Each measurement runs in its own process so that peak RSS (VmHWM) belongs to tha
 Open3D runs with OMP_NUM_THREADS=1 (faster than 2 on these 2-core machines); it reads the
 uint16 depth PNGs with depth_scale 5000 and depth_trunc 3.0, RGB8 colour, sdf_trunc 0.04 and
 ground-truth poses, exactly the frames and poses cellflow integrates (cellflow additionally drops
-depth below 0.3 m, which these sequences do not have). Prints one Markdown table.
+depth below 0.3 m, which these sequences do not have). Prints one Markdown table with CPU time
+(user + system of the process, steadier than wall time on a loaded machine; for 2 threads it is
+the sum over both) and wall time per frame.
 """
 import argparse
 import json
@@ -97,6 +99,7 @@ def run_open3d(root, voxel):
         voxel_length=voxel, sdf_trunc=0.04, color_type=o3d.pipelines.integration.TSDFVolumeColorType.RGB8
     )
     times = []
+    cpu_before = time.process_time()
     for colour, depth, extrinsic in images:
         t = time.perf_counter()
         # The RGBD conversion is part of Open3D's integration path (uint16 -> float metres).
@@ -105,6 +108,7 @@ def run_open3d(root, voxel):
         )
         volume.integrate(rgbd, intrinsic, extrinsic)
         times.append((time.perf_counter() - t) * 1000.0)
+    cpu_ms = (time.process_time() - cpu_before) * 1000.0 / len(times)
     cloud = volume.extract_voxel_point_cloud()
     times_sorted = sorted(times)
     print(
@@ -115,6 +119,7 @@ def run_open3d(root, voxel):
                 "threads": int(os.environ.get("OMP_NUM_THREADS", "0")),
                 "frames": len(times),
                 "ms_per_frame": sum(times) / len(times),
+                "cpu_ms_per_frame": cpu_ms,
                 "ms_median": times_sorted[len(times) // 2],
                 "ms_max": times_sorted[-1],
                 "near_surface_voxels": len(cloud.points),
@@ -165,9 +170,9 @@ def main():
             rows.append(ours)
 
     print(f"sequence {args.sequence}, {rows[0]['frames']} frames, truncation 0.04 m, depth_trunc 3 m")
-    print("| voxel (m) | tool | threads | ms/frame mean | median | max | voxels with weight > 0, abs(tsdf) < 0.98 | allocated voxels | "
-          "B/alloc. voxel | peak RSS MB | RSS growth MB | speed-up vs Open3D | load avg (1/5/15) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| voxel (m) | tool | threads | CPU ms/frame | wall ms/frame mean | median | max | voxels with weight > 0, abs(tsdf) < 0.98 | allocated voxels | "
+          "B/alloc. voxel | peak RSS MB | RSS growth MB | speed-up vs Open3D (CPU / wall) | load avg (1/5/15) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     base = {}
     for r in rows:
         if r["tool"] == "open3d":
@@ -175,10 +180,11 @@ def main():
         b = base[r["voxel"]]
         growth = (r["peak_rss_kb"] - r["rss_before_kb"]) / 1024.0
         print(
-            f"| {r['voxel']:.5f} | {r['tool']} | {r['threads']} | {r['ms_per_frame']:.1f} | {r['ms_median']:.1f} | "
+            f"| {r['voxel']:.5f} | {r['tool']} | {r['threads']} | {r['cpu_ms_per_frame']:.1f} | {r['ms_per_frame']:.1f} | {r['ms_median']:.1f} | "
             f"{r['ms_max']:.1f} | {r['near_surface_voxels']} | {r.get('voxels', '—')} | "
             f"{r.get('bytes_per_voxel', float('nan')):.2f} | {r['peak_rss_kb'] / 1024.0:.0f} | {growth:.0f} | "
-            f"{b['ms_per_frame'] / r['ms_per_frame']:.2f}× | {r['load']} |"
+            f"{b['cpu_ms_per_frame'] / r['cpu_ms_per_frame']:.2f}× / {b['ms_per_frame'] / r['ms_per_frame']:.2f}× | "
+            f"{r['load']} |"
         )
 
 
