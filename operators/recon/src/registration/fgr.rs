@@ -278,7 +278,7 @@ mod tests {
 
     #[test]
     fn recovers_a_large_motion_through_thirty_percent_wrong_correspondences_and_noise() {
-        let target = room_cloud(0.05);
+        let target = room_cloud(0.1);
         let truth = large_motion();
         let mut noise = Noise(7);
         let mut source = target.transformed(&truth.inverse());
