@@ -445,6 +445,7 @@ def run_cellflow(seq: Path, frames: list[dict], work: Path, args: argparse.Names
     binary = REPO / "target/release/cellflow"
     name = "cellflow_gt" if control else "cellflow"
     graph = ground_truth_pose_graph(args.graph, work / "ch4_ground_truth_poses.yaml") if control else args.graph
+    revision = source_revision()  # before the build: what the binary is built from
     if not args.no_build and not control:
         cmd = ["cargo", "build", "--release", "-p", "cellflow-cli"]
         print("$ " + " ".join(cmd), flush=True)
@@ -485,7 +486,7 @@ def run_cellflow(seq: Path, frames: list[dict], work: Path, args: argparse.Names
         trajectory=str(out / "trajectory.txt"),
         voxel=voxel,
         poses=poses,
-        commit=source_revision(),
+        commit=revision,
     )
     return result
 
