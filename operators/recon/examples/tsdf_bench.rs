@@ -301,9 +301,19 @@ fn main() -> std::process::ExitCode {
         // Voxels visited by the kernel, and of those the updates made (the sum of weights).
         let visits = blocks_touched * cellflow_recon::BLOCK_VOXELS;
         let updates: u64 = tsdf.voxels().map(|(_, v)| v.weight as u64).sum();
+        // Order-independent digest of every voxel's bits, to check that a kernel change leaves
+        // the volume bit-identical.
+        let digest = tsdf.voxels().fold(0u64, |acc, (index, v)| {
+            let words = [index[0] as u32, index[1] as u32, index[2] as u32, v.tsdf.to_bits(), v.weight as u32];
+            let mut h = 0xcbf2_9ce4_8422_2325u64;
+            for b in words.iter().flat_map(|w| w.to_le_bytes()).chain(v.colour) {
+                h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+            }
+            acc.wrapping_add(h)
+        });
         if args.json {
             println!(
-                "{{\"tool\": \"cellflow\", \"voxel\": {voxel}, \"threads\": {threads}, \"frames\": {}, \"ms_per_frame\": {mean:.3}, \"cpu_ms_per_frame\": {cpu_ms:.1}, \"ms_median\": {median:.3}, \"ms_max\": {max:.3}, \"blocks\": {}, \"voxels\": {}, \"near_surface_voxels\": {near_surface}, \"voxel_visits\": {visits}, \"voxel_updates\": {updates}, \"heap_bytes\": {}, \"bytes_per_voxel\": {:.3}, \"peak_rss_kb\": {}, \"rss_before_kb\": {rss_before_kb}}}",
+                "{{\"tool\": \"cellflow\", \"voxel\": {voxel}, \"threads\": {threads}, \"frames\": {}, \"ms_per_frame\": {mean:.3}, \"cpu_ms_per_frame\": {cpu_ms:.1}, \"ms_median\": {median:.3}, \"ms_max\": {max:.3}, \"blocks\": {}, \"voxels\": {}, \"near_surface_voxels\": {near_surface}, \"voxel_visits\": {visits}, \"voxel_updates\": {updates}, \"digest\": \"{digest:016x}\", \"heap_bytes\": {}, \"bytes_per_voxel\": {:.3}, \"peak_rss_kb\": {}, \"rss_before_kb\": {rss_before_kb}}}",
                 frames.len(),
                 tsdf.block_count(),
                 tsdf.voxel_count(),

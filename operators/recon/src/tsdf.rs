@@ -32,9 +32,9 @@ use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
 use crate::label_votes::{LabelVotes, NO_LABEL};
-use crate::observation::{Observation, ObservationError};
+use crate::observation::{ColourPixels, Observation, ObservationError};
 use crate::voxel_block::{
-    BLOCK_SIDE, BLOCK_VOXELS, BlockKey, GeometryBlock, LabelBlock, VoxelBlock, local_index, split_voxel_index,
+    local_index, split_voxel_index, BlockKey, GeometryBlock, LabelBlock, VoxelBlock, BLOCK_SIDE, BLOCK_VOXELS,
 };
 use cellflow_schemas::Intrinsics;
 
@@ -590,7 +590,11 @@ impl Tsdf {
 
     /// [`Tsdf::memory_bytes`] per allocated voxel; 0 for an empty volume.
     pub fn bytes_per_voxel(&self) -> f64 {
-        if self.blocks.is_empty() { 0.0 } else { self.memory_bytes() as f64 / self.voxel_count() as f64 }
+        if self.blocks.is_empty() {
+            0.0
+        } else {
+            self.memory_bytes() as f64 / self.voxel_count() as f64
+        }
     }
 
     pub(crate) fn blocks(&self) -> &[VoxelBlock] {
@@ -656,6 +660,10 @@ fn integrate_block(block: &mut VoxelBlock, frame: &FrameView<'_>, base: Vector3<
     integrate_block_body(block, frame, base, steps)
 }
 
+/// [`integrate_block_body`] written with AVX2 intrinsics, one block row (8 voxels) per
+/// vector: LLVM vectorises the portable body only 4 lanes wide and keeps the depth reads and
+/// the running average scalar. Every lane performs the portable body's IEEE operations in the
+/// same order (no FMA), so the two give bit-identical volumes.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn integrate_block_avx2(
@@ -664,7 +672,124 @@ fn integrate_block_avx2(
     base: Vector3<f32>,
     steps: nalgebra::Matrix3<f32>,
 ) {
-    integrate_block_body(block, frame, base, steps)
+    use std::arch::x86_64::*;
+    let column = |c: usize| [steps[(0, c)], steps[(1, c)], steps[(2, c)]];
+    let (sx, sy, sz) = (column(0), column(1), column(2));
+    let base = [base.x, base.y, base.z];
+    let safe_width = frame.width as f32 - 0.0001;
+    let safe_height = frame.height as f32 - 0.0001;
+    let truncation = frame.truncation;
+    let inv_truncation = 1.0 / truncation;
+    let outside = (frame.width * frame.height) as i32;
+    let geometry = &mut *block.geometry;
+    let colour = frame.observation.colour;
+    let labels = frame.observation.labels;
+    // The gathers below read `depth` and `multiplier` at indices in 0..=outside only.
+    assert!(frame.depth.len() > outside as usize && frame.multiplier.len() > outside as usize);
+    let xs = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+    let step_x = [0, 1, 2].map(|a| _mm256_mul_ps(_mm256_set1_ps(sx[a]), xs));
+    let (fx, fy) = (_mm256_set1_ps(frame.fx), _mm256_set1_ps(frame.fy));
+    let (cx, cy) = (_mm256_set1_ps(frame.cx), _mm256_set1_ps(frame.cy));
+    let (half, zero, one) = (_mm256_set1_ps(0.5), _mm256_setzero_ps(), _mm256_set1_ps(1.0));
+    let margin = _mm256_set1_ps(0.0001);
+    let (safe_w, safe_h) = (_mm256_set1_ps(safe_width), _mm256_set1_ps(safe_height));
+    let width = _mm256_set1_epi32(frame.width as i32);
+    let outside_v = _mm256_set1_epi32(outside);
+    let (neg_truncation, inv_truncation_v) = (_mm256_set1_ps(-truncation), _mm256_set1_ps(inv_truncation));
+    for z in 0..BLOCK_SIDE {
+        for y in 0..BLOCK_SIDE {
+            let (yf, zf) = (y as f32, z as f32);
+            let row: [f32; 3] = std::array::from_fn(|a| base[a] + sy[a] * yf + sz[a] * zf);
+            // Phase 1: projection (eq. 4.5) and pixel index, as in the portable body.
+            let px = _mm256_add_ps(_mm256_set1_ps(row[0]), step_x[0]);
+            let py = _mm256_add_ps(_mm256_set1_ps(row[1]), step_x[1]);
+            let pz = _mm256_add_ps(_mm256_set1_ps(row[2]), step_x[2]);
+            let u_f = _mm256_add_ps(_mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(px, fx), pz), cx), half);
+            let v_f = _mm256_add_ps(_mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(py, fy), pz), cy), half);
+            // Ordered comparisons: false for NaN, like Rust's.
+            let inside = _mm256_and_ps(
+                _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(pz, zero), _mm256_cmp_ps::<_CMP_GE_OQ>(u_f, margin)),
+                _mm256_and_ps(
+                    _mm256_and_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(u_f, safe_w), _mm256_cmp_ps::<_CMP_GE_OQ>(v_f, margin)),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(v_f, safe_h),
+                ),
+            );
+            // Inside lanes are already within [0, safe]; the clamp only keeps the others' casts
+            // tame (their index is replaced by `outside`).
+            let u = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(u_f, zero), safe_w));
+            let v = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(v_f, zero), safe_h));
+            let pixel = _mm256_add_epi32(_mm256_mullo_epi32(v, width), u);
+            let pixel = _mm256_blendv_epi8(outside_v, pixel, _mm256_castps_si256(inside));
+            // SAFETY: every index is `outside` or v·width + u with u < width, v < height, so in
+            // 0..=outside, inside both slices (asserted above).
+            let (d, m) = unsafe {
+                (
+                    _mm256_i32gather_ps::<4>(frame.depth.as_ptr(), pixel),
+                    _mm256_i32gather_ps::<4>(frame.multiplier.as_ptr(), pixel),
+                )
+            };
+            // Phase 2: SDF (eq. 4.6), truncation (eq. 4.7), running average (eq. 4.8).
+            let sdf = _mm256_mul_ps(_mm256_sub_ps(d, pz), m);
+            let ok =
+                _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(d, zero), _mm256_cmp_ps::<_CMP_GT_OQ>(sdf, neg_truncation));
+            // min_ps returns its second operand for NaN, as f32::min(NaN, 1) gives 1.
+            let tsdf = _mm256_min_ps(_mm256_mul_ps(sdf, inv_truncation_v), one);
+            let first = local_index(0, y, z);
+            let tsdf_row: &mut [f32; BLOCK_SIDE] =
+                (&mut geometry.tsdf[first..first + BLOCK_SIDE]).try_into().expect("a block row");
+            let weight_row: &mut [u16; BLOCK_SIDE] =
+                (&mut geometry.weight[first..first + BLOCK_SIDE]).try_into().expect("a block row");
+            let old_weights = *weight_row;
+            // SAFETY: 8 f32 / 8 u16 read and written through references to exactly that many.
+            unsafe {
+                let w16 = _mm_loadu_si128(weight_row.as_ptr().cast());
+                let wf = _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(w16));
+                let old = _mm256_loadu_ps(tsdf_row.as_ptr());
+                let averaged = _mm256_div_ps(_mm256_add_ps(_mm256_mul_ps(old, wf), tsdf), _mm256_add_ps(wf, one));
+                _mm256_storeu_ps(tsdf_row.as_mut_ptr(), _mm256_blendv_ps(old, averaged, ok));
+                let ok_i = _mm256_castps_si256(ok);
+                let ok16 = _mm_packs_epi32(_mm256_castsi256_si128(ok_i), _mm256_extracti128_si256::<1>(ok_i));
+                let added = _mm_adds_epu16(w16, _mm_and_si128(ok16, _mm_set1_epi16(1)));
+                _mm_storeu_si128(weight_row.as_mut_ptr().cast(), added);
+            }
+            let updated = _mm256_movemask_ps(ok) as u32;
+            if updated == 0 || (colour.is_none() && labels.is_none()) {
+                continue;
+            }
+            // Phase 3: colour and label evidence of the updated lanes, as in the portable body.
+            let mut pixels = [0i32; BLOCK_SIDE];
+            let (mut ds, mut ms, mut zs) = ([0.0f32; BLOCK_SIDE], [0.0f32; BLOCK_SIDE], [0.0f32; BLOCK_SIDE]);
+            // SAFETY: arrays of exactly 8 lanes.
+            unsafe {
+                _mm256_storeu_si256(pixels.as_mut_ptr().cast(), pixel);
+                _mm256_storeu_ps(ds.as_mut_ptr(), d);
+                _mm256_storeu_ps(ms.as_mut_ptr(), m);
+                _mm256_storeu_ps(zs.as_mut_ptr(), pz);
+            }
+            let mut lanes = updated;
+            while lanes != 0 {
+                let x = lanes.trailing_zeros() as usize;
+                lanes &= lanes - 1;
+                let (pixel, i) = (pixels[x] as usize, first + x);
+                if let Some(colour) = &colour {
+                    let rgb = colour.at(pixel);
+                    let w = old_weights[x] as f32;
+                    let inv = 1.0 / (w + 1.0);
+                    let old = &mut geometry.colour[i];
+                    for c in 0..3 {
+                        old[c] = ((old[c] as f32 * w + rgb[c] as f32) * inv + 0.5) as i32 as u8;
+                    }
+                }
+                if let Some(labels) = labels {
+                    let sdf = (ds[x] - zs[x]) * ms[x];
+                    let label = labels[pixel];
+                    if sdf * inv_truncation < 1.0 && label != NO_LABEL && Some(label) != frame.ignore_label {
+                        block.labels.get_or_insert_with(LabelBlock::empty).votes[i].vote(label);
+                    }
+                }
+            }
+        }
+    }
 }
 
 #[inline(always)]
@@ -691,13 +816,15 @@ fn integrate_block_body(
     let labels = frame.observation.labels;
     let (depth, multiplier) = (&frame.depth[..=outside as usize], &frame.multiplier[..=outside as usize]);
     let xs: [f32; BLOCK_SIDE] = std::array::from_fn(|x| x as f32);
+    let outside_i = outside as i32;
+    let width_i = width as i32;
     for z in 0..BLOCK_SIDE {
         for y in 0..BLOCK_SIDE {
             let (yf, zf) = (y as f32, z as f32);
             let row: [f32; 3] = std::array::from_fn(|a| base[a] + sy[a] * yf + sz[a] * zf);
             // Phase 1, branch-free over the row so it vectorises: projection (eq. 4.5, with
             // Open3D's +0.5 nearest-pixel rounding) and pixel index.
-            let mut pixels = [outside; BLOCK_SIDE];
+            let mut pixels = [outside_i; BLOCK_SIDE];
             let mut depths = [0.0f32; BLOCK_SIDE];
             for x in 0..BLOCK_SIDE {
                 let (px, py, pz) = (row[0] + sx[0] * xs[x], row[1] + sx[1] * xs[x], row[2] + sx[2] * xs[x]);
@@ -705,57 +832,84 @@ fn integrate_block_body(
                 let v_f = py * fy / pz + cy + 0.5;
                 let inside = pz > 0.0 && u_f >= 0.0001 && u_f < safe_width && v_f >= 0.0001 && v_f < safe_height;
                 // Clamped before the conversion so the (saturating) casts stay cheap and the
-                // index stays in the image whatever `inside` says.
-                let (u, v) = (u_f.clamp(0.0, safe_width) as u32, v_f.clamp(0.0, safe_height) as u32);
-                pixels[x] = if inside { v * width + u } else { outside };
+                // index stays in the image whatever `inside` says; i32, not u32: x86 converts
+                // f32 to signed integers 8 lanes at a time, unsigned ones not at all.
+                let (u, v) = (u_f.clamp(0.0, safe_width) as i32, v_f.clamp(0.0, safe_height) as i32);
+                pixels[x] = if inside { v * width_i + u } else { outside_i };
                 depths[x] = pz;
+            }
+            // The pixel reads (the only gather), apart so the arithmetic around them vectorises.
+            let mut d = [0.0f32; BLOCK_SIDE];
+            let mut m = [0.0f32; BLOCK_SIDE];
+            for x in 0..BLOCK_SIDE {
+                let pixel = (pixels[x] as u32).min(outside) as usize;
+                d[x] = depth[pixel];
+                m[x] = multiplier[pixel];
             }
             // Phase 2, also branch-free: SDF along the ray (eq. 4.6), truncation (eq. 4.7) and
             // the running average (eq. 4.8) of every voxel with data and sdf > −τ.
             let first = local_index(0, y, z);
-            let mut updated = 0u32;
-            let mut old_weights = [0u16; BLOCK_SIDE];
+            let row_of = first..first + BLOCK_SIDE;
+            let tsdf_row: &mut [f32; BLOCK_SIDE] =
+                (&mut geometry.tsdf[row_of.clone()]).try_into().expect("a block row");
+            let weight_row: &mut [u16; BLOCK_SIDE] =
+                (&mut geometry.weight[row_of.clone()]).try_into().expect("a block row");
+            let old_weights = *weight_row;
+            let mut valid = [false; BLOCK_SIDE];
             for x in 0..BLOCK_SIDE {
-                let pixel = pixels[x] as usize;
-                let d = depth[pixel];
-                let sdf = (d - depths[x]) * multiplier[pixel];
-                let valid = d > 0.0 && sdf > -truncation;
+                let sdf = (d[x] - depths[x]) * m[x];
+                let ok = d[x] > 0.0 && sdf > -truncation;
                 let tsdf = (sdf * inv_truncation).min(1.0);
-                let i = first + x;
-                let w = geometry.weight[i];
-                old_weights[x] = w;
-                let wf = w as f32;
-                let averaged = (geometry.tsdf[i] * wf + tsdf) / (wf + 1.0);
-                geometry.tsdf[i] = if valid { averaged } else { geometry.tsdf[i] };
-                geometry.weight[i] = w.saturating_add(valid as u16);
-                updated |= (valid as u32) << x;
+                let wf = old_weights[x] as f32;
+                let averaged = (tsdf_row[x] * wf + tsdf) / (wf + 1.0);
+                tsdf_row[x] = if ok { averaged } else { tsdf_row[x] };
+                weight_row[x] = old_weights[x].saturating_add(ok as u16);
+                valid[x] = ok;
             }
-            if updated == 0 || (colour.is_none() && labels.is_none()) {
+            let updated = valid.iter().enumerate().fold(0u32, |mask, (x, &ok)| mask | (ok as u32) << x);
+            if updated == 0 {
                 continue;
             }
-            // Phase 3: colour and label evidence of the updated voxels only.
-            let mut lanes = updated;
-            while lanes != 0 {
-                let x = lanes.trailing_zeros() as usize;
-                lanes &= lanes - 1;
-                let (pixel, i) = (pixels[x] as usize, first + x);
-                let w = old_weights[x] as f32;
-                if let Some(colour) = &colour {
-                    let rgb = colour.at(pixel);
-                    let old = &mut geometry.colour[i];
+            // Phase 3: colour (eq. 4.8 with the same weights), all lanes computed, only the
+            // updated ones stored.
+            if let Some(colour) = &colour {
+                let mut rgb = [[0u8; 3]; BLOCK_SIDE];
+                for x in 0..BLOCK_SIDE {
+                    // Lanes that did not update may point at the padding pixel, which the colour
+                    // image does not have.
+                    let pixel = if valid[x] { pixels[x] as usize } else { 0 };
+                    rgb[x] = match colour {
+                        ColourPixels::Rgb8(p) => p[pixel],
+                        ColourPixels::Mono8(p) => [p[pixel]; 3],
+                    };
+                }
+                let colour_row: &mut [[u8; 3]; BLOCK_SIDE] =
+                    (&mut geometry.colour[row_of]).try_into().expect("a block row");
+                for x in 0..BLOCK_SIDE {
+                    let w = old_weights[x] as f32;
                     let inv = 1.0 / (w + 1.0);
                     for c in 0..3 {
-                        // + 0.5 then truncation rounds these non-negative values to nearest
-                        // (f32::round is a libm call on baseline x86-64).
-                        old[c] = ((old[c] as f32 * w + rgb[c] as f32) * inv + 0.5) as u8;
+                        // + 0.5 then truncation rounds these values in [0, 256) to nearest
+                        // (f32::round is a libm call on baseline x86-64); via i32, which
+                        // converts without the saturation a u8 cast adds.
+                        let old = colour_row[x][c];
+                        let new = ((old as f32 * w + rgb[x][c] as f32) * inv + 0.5) as i32 as u8;
+                        colour_row[x][c] = if valid[x] { new } else { old };
                     }
                 }
-                if let Some(labels) = labels {
+            }
+            // Label evidence of the updated voxels only.
+            if let Some(labels) = labels {
+                let mut lanes = updated;
+                while lanes != 0 {
+                    let x = lanes.trailing_zeros() as usize;
+                    lanes &= lanes - 1;
+                    let pixel = pixels[x] as usize;
                     // Inside the band (tsdf < 1, computed as in phase 2).
-                    let sdf = (depth[pixel] - depths[x]) * multiplier[pixel];
+                    let sdf = (d[x] - depths[x]) * m[x];
                     let label = labels[pixel];
                     if sdf * inv_truncation < 1.0 && label != NO_LABEL && Some(label) != frame.ignore_label {
-                        block.labels.get_or_insert_with(LabelBlock::empty).votes[i].vote(label);
+                        block.labels.get_or_insert_with(LabelBlock::empty).votes[first + x].vote(label);
                     }
                 }
             }
