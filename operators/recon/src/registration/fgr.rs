@@ -31,10 +31,9 @@
 use std::collections::BTreeSet;
 
 use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
-use rayon::prelude::*;
 
 use super::{
-    FPFH_BINS, Fpfh, KdTree, PointSet, RegistrationError, RegistrationResult, check_distance, check_nonempty,
+    Fpfh, KdTree, PointSet, RegistrationError, RegistrationResult, SplitMix64, check_distance, check_nonempty,
     correspondences, gauss_newton_step, result_of,
 };
 use crate::se3::exp_twist;
@@ -87,41 +86,6 @@ impl FgrOptions {
     }
 }
 
-fn feature_distance(a: &[f32; FPFH_BINS], b: &[f32; FPFH_BINS]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
-}
-
-/// For each histogram of `from`, the index of the nearest one in `to` (brute force: a 33-D
-/// k-d tree prunes little at these sizes).
-fn nearest_features(from: &Fpfh, to: &Fpfh) -> Vec<usize> {
-    from.histograms
-        .par_iter()
-        .map(|h| {
-            let mut best = (f32::INFINITY, 0);
-            for (j, g) in to.histograms.iter().enumerate() {
-                let d = feature_distance(h, g);
-                if d < best.0 {
-                    best = (d, j);
-                }
-            }
-            best.1
-        })
-        .collect()
-}
-
-/// splitmix64, so that the tuple test is reproducible.
-struct Sampler(u64);
-
-impl Sampler {
-    fn below(&mut self, n: usize) -> usize {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) % n as u64) as usize
-    }
-}
-
 /// The correspondences `K_III` of the paper (source index, target index), sorted.
 pub fn fgr_correspondences(
     source: &PointSet,
@@ -138,8 +102,8 @@ pub fn fgr_correspondences(
             reason: "need one histogram per point of each cloud".into(),
         });
     }
-    let forward = nearest_features(source_features, target_features);
-    let backward = nearest_features(target_features, source_features);
+    let forward = source_features.nearest_in(target_features);
+    let backward = target_features.nearest_in(source_features);
     // K_II: the reciprocal pairs of K_I (a reciprocal pair is found from both sides; keep it once).
     let reciprocal: Vec<(usize, usize)> =
         forward.iter().enumerate().filter(|&(i, &j)| backward[j] == i).map(|(i, &j)| (i, j)).collect();
@@ -153,7 +117,7 @@ pub fn fgr_correspondences(
         let dt = (target.points[a.1] - target.points[b.1]).norm();
         ds.min(dt) > tau * ds.max(dt)
     };
-    let mut sampler = Sampler(options.seed);
+    let mut sampler = SplitMix64(options.seed);
     let mut kept = BTreeSet::new();
     let mut tuples = 0;
     for _ in 0..100 * reciprocal.len() {

@@ -150,3 +150,38 @@ mod tests {
         assert!(matches!(fpfh(&cloud, 0.25, 10), Err(RegistrationError::Missing { what: "normals", .. })));
     }
 }
+
+impl Fpfh {
+    /// For each histogram of `self`, the index of the nearest one in `other` (squared Euclidean
+    /// distance; brute force: 33-D k-d trees prune little, and the clouds here are
+    /// voxel-downsampled). The feature matching of RANSAC and of FGR.
+    pub(crate) fn nearest_in(&self, other: &Fpfh) -> Vec<usize> {
+        self.histograms
+            .par_iter()
+            .map(|h| {
+                let mut best = (f32::INFINITY, 0);
+                for (j, g) in other.histograms.iter().enumerate() {
+                    let d: f32 = h.iter().zip(g).map(|(x, y)| (x - y) * (x - y)).sum();
+                    if d < best.0 {
+                        best = (d, j);
+                    }
+                }
+                best.1
+            })
+            .collect()
+    }
+}
+
+/// splitmix64: a seeded, reproducible index sampler for RANSAC's draws and FGR's tuple test.
+pub(crate) struct SplitMix64(pub(crate) u64);
+
+impl SplitMix64 {
+    /// A pseudo-random index in `0..n` (`n` > 0).
+    pub(crate) fn below(&mut self, n: usize) -> usize {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) % n as u64) as usize
+    }
+}

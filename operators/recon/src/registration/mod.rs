@@ -22,6 +22,7 @@ use rayon::prelude::*;
 
 pub use coloured_icp::{ColouredIcpOptions, coloured_icp};
 pub use fgr::{FgrOptions, fast_global_registration, fgr_correspondences, fgr_optimise};
+use fpfh::SplitMix64;
 pub use fpfh::{FPFH_BINS, Fpfh, fpfh};
 pub use icp::{IcpOptions, point_to_plane_icp};
 pub use point_set::PointSet;

@@ -10,10 +10,9 @@
 //! Sampling uses a seeded generator, so results are reproducible.
 
 use nalgebra::{Isometry3, Point3};
-use rayon::prelude::*;
 
 use super::{
-    FPFH_BINS, Fpfh, KdTree, PointSet, RegistrationError, RegistrationResult, check_distance, check_nonempty,
+    Fpfh, KdTree, PointSet, RegistrationError, RegistrationResult, SplitMix64, check_distance, check_nonempty,
     correspondences, kabsch, result_of,
 };
 
@@ -53,41 +52,6 @@ impl Default for RansacOptions {
 /// How many of the best hypotheses are evaluated on the whole clouds.
 const FINALISTS: usize = 16;
 
-fn feature_distance(a: &[f32; FPFH_BINS], b: &[f32; FPFH_BINS]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
-}
-
-/// For each histogram of `from`, the index of the nearest one in `to` (brute force: 33-D
-/// k-d trees prune little, and the clouds here are voxel-downsampled).
-fn nearest_features(from: &Fpfh, to: &Fpfh) -> Vec<usize> {
-    from.histograms
-        .par_iter()
-        .map(|h| {
-            let mut best = (f32::INFINITY, 0);
-            for (j, g) in to.histograms.iter().enumerate() {
-                let d = feature_distance(h, g);
-                if d < best.0 {
-                    best = (d, j);
-                }
-            }
-            best.1
-        })
-        .collect()
-}
-
-/// splitmix64.
-struct Sampler(u64);
-
-impl Sampler {
-    fn below(&mut self, n: usize) -> usize {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) % n as u64) as usize
-    }
-}
-
 /// Aligns `source` to `target` without an initial guess. The features must belong to the
 /// clouds (one histogram per point).
 pub fn ransac_global_registration(
@@ -113,9 +77,9 @@ pub fn ransac_global_registration(
         return bad("confidence", "must be in (0, 1)");
     }
 
-    let forward = nearest_features(source_features, target_features);
+    let forward = source_features.nearest_in(target_features);
     let matches: Vec<(usize, usize)> = if options.mutual_filter {
-        let backward = nearest_features(target_features, source_features);
+        let backward = target_features.nearest_in(source_features);
         forward.iter().enumerate().filter(|&(i, &j)| backward[j] == i).map(|(i, &j)| (i, j)).collect()
     } else {
         forward.iter().copied().enumerate().collect()
@@ -135,7 +99,7 @@ pub fn ransac_global_registration(
             .filter(|&k| (t * source.points[matches[k].0] - target.points[matches[k].1]).norm_squared() <= threshold2)
             .collect()
     };
-    let mut sampler = Sampler(options.seed);
+    let mut sampler = SplitMix64(options.seed);
     // The best hypotheses by matched inliers. Scoring on the matches alone is cheap but can
     // favour a wrong alignment of repeated planar structure, so the finalists are refitted and
     // ranked by their fitness on the whole clouds.
