@@ -25,9 +25,9 @@ use std::time::Instant;
 
 use cellflow_camera::intrinsics::read_intrinsics_json;
 use cellflow_camera::tum::{TumFrameData, TumOptions, TumSequence, TumWriter};
-use cellflow_recon::{ColourPixels, DepthPixels, Observation, TsdfOptions, write_ply};
+use cellflow_recon::{write_ply, ColourPixels, DepthPixels, Observation, TsdfOptions};
 use cellflow_schemas::Intrinsics;
-use common::{Object, Scene, Shape, VertexGrid, look_at, vertex};
+use common::{look_at, vertex, Object, Scene, Shape, VertexGrid};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// TUM depth units per metre.
@@ -150,7 +150,11 @@ fn write_tum(frames: &[common::Frame], dir: &PathBuf) -> Result<(), String> {
             f.depth
                 .iter()
                 .map(|&d| {
-                    if d > 0.0 && d.is_finite() { (d as f64 * TUM_DEPTH_SCALE).round().min(65535.0) as u16 } else { 0 }
+                    if d > 0.0 && d.is_finite() {
+                        (d as f64 * TUM_DEPTH_SCALE).round().min(65535.0) as u16
+                    } else {
+                        0
+                    }
                 })
                 .collect();
         let stamp = 1_000_000_000 + i as u64 * 33_333_333;
@@ -304,7 +308,8 @@ fn main() -> std::process::ExitCode {
         // Order-independent digest of every voxel's bits, to check that a kernel change leaves
         // the volume bit-identical.
         let digest = tsdf.voxels().fold(0u64, |acc, (index, v)| {
-            let words = [index[0] as u32, index[1] as u32, index[2] as u32, v.tsdf.to_bits(), v.weight as u32];
+            let label = v.label().map_or(u32::MAX, u32::from);
+            let words = [index[0] as u32, index[1] as u32, index[2] as u32, v.tsdf.to_bits(), v.weight as u32, label];
             let mut h = 0xcbf2_9ce4_8422_2325u64;
             for b in words.iter().flat_map(|w| w.to_le_bytes()).chain(v.colour) {
                 h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);

@@ -647,9 +647,9 @@ fn ray_multiplier(k: &Intrinsics) -> Vec<f32> {
 /// camera-frame centre of the block's first voxel; `steps` has the camera-frame offsets of one
 /// voxel along world x, y, z as columns.
 ///
-/// This is the hot loop. Dispatches once per block to a copy compiled for AVX2 when the CPU
-/// has it (the same IEEE operations in the same order, 8 lanes wide instead of 4: results are
-/// bit-identical to the baseline copy; no FMA contraction is enabled).
+/// This is the hot loop. Dispatches once per block to [`integrate_block_avx2`] when the CPU
+/// has AVX2 (hand-written 8-lane intrinsics doing the same IEEE operations in the same order,
+/// no FMA: results are bit-identical to the portable [`integrate_block_body`]).
 fn integrate_block(block: &mut VoxelBlock, frame: &FrameView<'_>, base: Vector3<f32>, steps: nalgebra::Matrix3<f32>) {
     #[cfg(target_arch = "x86_64")]
     if frame.avx2 {
@@ -772,13 +772,20 @@ fn integrate_block_avx2(
                 lanes &= lanes - 1;
                 let (pixel, i) = (pixels[x] as usize, first + x);
                 if let Some(colour) = &colour {
-                    let rgb = colour.at(pixel);
-                    let w = old_weights[x] as f32;
-                    let inv = 1.0 / (w + 1.0);
+                    // The three channels in one vector, each with the portable body's operations.
+                    let [r, g, b] = colour.at(pixel);
                     let old = &mut geometry.colour[i];
-                    for c in 0..3 {
-                        old[c] = ((old[c] as f32 * w + rgb[c] as f32) * inv + 0.5) as i32 as u8;
-                    }
+                    let channels = |c: [u8; 3]| {
+                        _mm_cvtepi32_ps(_mm_cvtepu8_epi32(_mm_cvtsi32_si128(i32::from_le_bytes([c[0], c[1], c[2], 0]))))
+                    };
+                    let w = _mm_set1_ps(old_weights[x] as f32);
+                    let inv = _mm_div_ps(_mm_set1_ps(1.0), _mm_add_ps(w, _mm_set1_ps(1.0)));
+                    let sum = _mm_add_ps(_mm_mul_ps(channels(*old), w), channels([r, g, b]));
+                    // In [0, 256): the truncating conversion rounds to nearest after the + 0.5.
+                    let new = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(sum, inv), _mm_set1_ps(0.5)));
+                    let bytes = _mm_cvtsi128_si32(_mm_packus_epi16(_mm_packus_epi32(new, new), _mm_setzero_si128()));
+                    let [nr, ng, nb, _] = bytes.to_le_bytes();
+                    *old = [nr, ng, nb];
                 }
                 if let Some(labels) = labels {
                     let sdf = (ds[x] - zs[x]) * ms[x];
