@@ -25,9 +25,9 @@ use std::time::Instant;
 
 use cellflow_camera::intrinsics::read_intrinsics_json;
 use cellflow_camera::tum::{TumFrameData, TumOptions, TumSequence, TumWriter};
-use cellflow_recon::{write_ply, ColourPixels, DepthPixels, Observation, TsdfOptions};
+use cellflow_recon::{ColourPixels, DepthPixels, Observation, TsdfOptions, write_ply};
 use cellflow_schemas::Intrinsics;
-use common::{look_at, vertex, Object, Scene, Shape, VertexGrid};
+use common::{Object, Scene, Shape, VertexGrid, look_at, vertex};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// TUM depth units per metre.
@@ -150,11 +150,7 @@ fn write_tum(frames: &[common::Frame], dir: &PathBuf) -> Result<(), String> {
             f.depth
                 .iter()
                 .map(|&d| {
-                    if d > 0.0 && d.is_finite() {
-                        (d as f64 * TUM_DEPTH_SCALE).round().min(65535.0) as u16
-                    } else {
-                        0
-                    }
+                    if d > 0.0 && d.is_finite() { (d as f64 * TUM_DEPTH_SCALE).round().min(65535.0) as u16 } else { 0 }
                 })
                 .collect();
         let stamp = 1_000_000_000 + i as u64 * 33_333_333;

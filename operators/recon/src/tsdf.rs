@@ -34,7 +34,7 @@ use rayon::prelude::*;
 use crate::label_votes::{LabelVotes, NO_LABEL};
 use crate::observation::{ColourPixels, Observation, ObservationError};
 use crate::voxel_block::{
-    local_index, split_voxel_index, BlockKey, GeometryBlock, LabelBlock, VoxelBlock, BLOCK_SIDE, BLOCK_VOXELS,
+    BLOCK_SIDE, BLOCK_VOXELS, BlockKey, GeometryBlock, LabelBlock, VoxelBlock, local_index, split_voxel_index,
 };
 use cellflow_schemas::Intrinsics;
 
@@ -590,11 +590,7 @@ impl Tsdf {
 
     /// [`Tsdf::memory_bytes`] per allocated voxel; 0 for an empty volume.
     pub fn bytes_per_voxel(&self) -> f64 {
-        if self.blocks.is_empty() {
-            0.0
-        } else {
-            self.memory_bytes() as f64 / self.voxel_count() as f64
-        }
+        if self.blocks.is_empty() { 0.0 } else { self.memory_bytes() as f64 / self.voxel_count() as f64 }
     }
 
     pub(crate) fn blocks(&self) -> &[VoxelBlock] {
