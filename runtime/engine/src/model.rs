@@ -103,6 +103,10 @@ pub struct NodeInput {
     /// Queue depth (>= 1) and what a full queue does.
     pub queue: usize,
     pub policy: QueuePolicy,
+    /// Only for an input fed across processes: how long its receiver polls the shared-memory
+    /// queue before it sleeps on the wake-up event (zero: it sleeps at once, the default). Polling
+    /// spends a core to skip the wake-up of an idle CPU (see docs/benchmarks.md).
+    pub spin: Duration,
 }
 
 #[derive(Clone, Debug, PartialEq)]

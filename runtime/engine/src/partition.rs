@@ -13,6 +13,7 @@
 //! receiving bridge has the same depth and policy.
 
 use std::collections::BTreeMap;
+use std::time::Duration;
 
 use cellflow_api::{ParamValue, Params, QueuePolicy};
 
@@ -44,12 +45,14 @@ pub struct Crossing {
     pub type_name: String,
     pub depth: usize,
     pub policy: QueuePolicy,
+    /// The consumer input's `spin_us` (only the receiving end uses it).
+    pub spin: Duration,
 }
 
 impl Crossing {
     /// The shared-memory edge's spec, the same at both ends: the consumer input's depth and policy.
     pub fn edge_spec(&self) -> EdgeSpec {
-        EdgeSpec::new(self.depth, self.policy).max_message_len(DEFAULT_MAX_MESSAGE_LEN)
+        EdgeSpec::new(self.depth, self.policy).max_message_len(DEFAULT_MAX_MESSAGE_LEN).spin(self.spin)
     }
 }
 
@@ -106,6 +109,7 @@ impl Partition {
                         type_name: input.type_name.clone(),
                         depth: input.queue,
                         policy: input.policy,
+                        spin: input.spin,
                     });
                 }
             }
@@ -170,6 +174,7 @@ fn bridge_params(binding: &RunBinding, process: &str, crossing: &Crossing) -> Pa
         .set("edge", crossing.edge.as_str())
         .set("depth", ParamValue::Int(crossing.depth as i64))
         .set("policy", crossing.policy.name())
+        .set("spin_us", ParamValue::Int(i64::try_from(crossing.spin.as_micros()).unwrap_or(i64::MAX)))
         .set("max_message_len", ParamValue::Int(crossing.edge_spec().max_message_len as i64));
     params
 }

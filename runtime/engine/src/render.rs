@@ -106,7 +106,14 @@ mod tests {
     }
 
     fn input(name: &str, source: InputSource, ty: &str) -> NodeInput {
-        NodeInput { name: name.into(), source, type_name: ty.into(), queue: 1, policy: QueuePolicy::Block }
+        NodeInput {
+            name: name.into(),
+            source,
+            type_name: ty.into(),
+            queue: 1,
+            policy: QueuePolicy::Block,
+            spin: Duration::ZERO,
+        }
     }
 
     fn sample() -> Graph {

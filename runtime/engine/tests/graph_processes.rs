@@ -16,8 +16,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use cellflow_api::{
-    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType, Params,
-    PortSpec, PortType, Registry, SourceState,
+    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType, ParamValue,
+    Params, PortSpec, PortType, Registry, SourceState,
 };
 use cellflow_engine::group_process::{EXIT_NODE_PANICKED, GroupProcess};
 use cellflow_engine::loader::{GraphSource, load_graph};
@@ -396,7 +396,10 @@ const GRACE: Duration = Duration::from_secs(2);
 #[test]
 fn the_partition_bridges_exactly_the_crossing_edges() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let graph = load(&write_graph(dir.path(), 0, "drop-oldest"));
+    let mut graph = load(&write_graph(dir.path(), 0, "drop-oldest"));
+    // An input's `spin_us` travels to the receiving end of its crossing edge.
+    let relay_node = graph.nodes.iter_mut().find(|n| n.id == "relay").expect("relay node");
+    relay_node.inputs[0].spin = Duration::from_micros(300);
     let partition = Partition::of(&graph);
     let names: Vec<&str> = partition.groups.iter().map(|g| g.name.as_str()).collect();
     assert_eq!(names, ["camera", "relay", "sink"]);
@@ -407,6 +410,8 @@ fn the_partition_bridges_exactly_the_crossing_edges() {
     let ops: Vec<&str> = relay.nodes.iter().map(|n| n.op.as_str()).collect();
     // The edge going out is no node: it is an outlet of `relay.out`.
     assert_eq!(ops, ["shm/receive", "test/relay"]);
+    assert_eq!(partition.crossings[0].edge_spec().spin, Duration::from_micros(300));
+    assert_eq!(relay.nodes[0].params.get("spin_us"), Some(&ParamValue::Int(300)));
     let outgoing: Vec<(&str, &str)> =
         partition.outgoing("relay").map(|c| (c.edge.as_str(), c.from_output.as_str())).collect();
     assert_eq!(outgoing, [("relay.out-sink.in", "out")]);

@@ -53,6 +53,8 @@ pub(super) struct InputDoc {
     pub source: Option<SourceDoc>,
     pub queue: Option<usize>,
     pub policy: Option<QueuePolicy>,
+    /// `spin_us`: how long a receiver across processes polls before it sleeps.
+    pub spin_us: Option<u64>,
 }
 
 #[derive(Debug)]
@@ -68,7 +70,7 @@ const TOP_FIELDS: &[&str] = &["graph", "description", "nodes"];
 const TOP_RESERVED: &[&str] = &["record"];
 const NODE_FIELDS: &[&str] = &["op", "params", "inputs", "on_error", "process", "restart"];
 const NODE_RESERVED: &[&str] = &["machine"];
-const INPUT_FIELDS: &[&str] = &["from", "queue", "policy"];
+const INPUT_FIELDS: &[&str] = &["from", "queue", "policy", "spin_us"];
 
 pub(super) fn read(tree: &YamlNode, sink: &mut DiagnosticSink) -> GraphDoc {
     let mut doc = GraphDoc::default();
@@ -223,7 +225,7 @@ fn read_node(id: Located<String>, body: &YamlNode, sink: &mut DiagnosticSink) ->
 }
 
 fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink) -> InputDoc {
-    let mut input = InputDoc { port, source: None, queue: None, policy: None };
+    let mut input = InputDoc { port, source: None, queue: None, policy: None, spin_us: None };
     match &value.value {
         YamlValue::String(text) => input.source = source(value, text, sink),
         YamlValue::Map(_) => {
@@ -243,6 +245,18 @@ fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink
                             let message = format!("`queue` should be an integer >= 1, found {}", describe_value(field));
                             let hint = "the queue depth is how many messages wait for this input".to_string();
                             sink.error(DiagnosticKind::InvalidValue, field.pos, message, Some(hint));
+                        }
+                    },
+                    "spin_us" => match field.value {
+                        YamlValue::Int(us) if (0..=1_000_000).contains(&us) => input.spin_us = u64::try_from(us).ok(),
+                        _ => {
+                            let message = format!(
+                                "`spin_us` should be an integer from 0 to 1000000, found {}",
+                                describe_value(field)
+                            );
+                            let hint =
+                                "microseconds a receiver in another process polls before it sleeps (0: sleep at once)";
+                            sink.error(DiagnosticKind::InvalidValue, field.pos, message, Some(hint.to_string()));
                         }
                     },
                     "policy" => {

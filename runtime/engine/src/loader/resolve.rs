@@ -12,6 +12,7 @@
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap, HashMap};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use cellflow_api::{OperatorSpec, ParamType, ParamValue, Params, PortSpec, PortType, QueuePolicy, Registry};
 use cellflow_schemas::type_names;
@@ -576,6 +577,7 @@ fn build_node(states: &[NodeState], i: usize) -> Option<Node> {
                 type_name: state.input_types[k].clone().unwrap_or_else(|| UNKNOWN_TYPE.to_string()),
                 queue: input.queue.unwrap_or(default_queue).max(1),
                 policy: input.policy.unwrap_or(default_policy),
+                spin: Duration::from_micros(input.spin_us.unwrap_or(0)),
             })
         })
         .collect::<Option<Vec<NodeInput>>>()?;

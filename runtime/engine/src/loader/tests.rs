@@ -130,7 +130,7 @@ nodes:
     op: test/cloud
     params: { voxel: 0.1 }
     inputs:
-      frame: { from: cam.rgbd, queue: 3, policy: drop-oldest }
+      frame: { from: cam.rgbd, queue: 3, policy: drop-oldest, spin_us: 200 }
       labels: cam.image
     on_error: stop-graph
   pass:
@@ -179,6 +179,8 @@ fn inputs_carry_types_queues_and_policies() {
     let labels = &cloud.inputs[1];
     // Defaults come from the port spec.
     assert_eq!((labels.queue, labels.policy), (2, QueuePolicy::DropOldest));
+    // `spin_us` only where it is written; a receiver sleeps at once by default.
+    assert_eq!((frame.spin, labels.spin), (Duration::from_micros(200), Duration::ZERO));
 
     let ticker = graph.node("ticker").expect("ticker");
     assert_eq!(ticker.inputs[0].source, InputSource::Timer(Duration::from_millis(100)));
@@ -566,4 +568,12 @@ fn bad_overrides_are_diagnostics() {
     assert_eq!(diagnostics.0[2].message, "`--set`: parameter `fps` of node `cam` should be a number, found a string");
     let human = diagnostics.render_human(GOOD);
     assert!(human.contains(" --> --set:3:9\n  |\n3 | cam.fps=fast\n  |         ^^^^\n"), "{human}");
+}
+
+#[test]
+fn spin_us_out_of_range_is_an_invalid_value() {
+    let text = GOOD.replace("spin_us: 200", "spin_us: -5");
+    let (kind, line, _, message) = single(&text);
+    assert_eq!((kind, line), (DiagnosticKind::InvalidValue, 14));
+    assert!(message.contains("`spin_us` should be an integer from 0 to 1000000"), "{message}");
 }

@@ -38,6 +38,12 @@ fn edge_params(spec: OperatorSpec) -> OperatorSpec {
         .param(ParamSpec::required("depth", ParamType::Int { min: Some(1), max: None }, "queue depth"))
         .param(ParamSpec::required("policy", ParamType::Choice(POLICIES), "queue policy"))
         .param(ParamSpec::required("max_message_len", ParamType::Int { min: Some(64), max: None }, "bytes"))
+        .param(ParamSpec::with_default(
+            "spin_us",
+            ParamType::Int { min: Some(0), max: Some(1_000_000) },
+            0,
+            "microseconds the receiver polls before it sleeps",
+        ))
 }
 
 /// Opens this process's iceoryx2 node for one receiving bridge and the edge's spec, from the
@@ -53,7 +59,8 @@ fn open_receiving(params: &Params) -> Result<(ShmParticipant, String, EdgeSpec),
     let policy = QueuePolicy::parse(params.str("policy")?).unwrap_or(QueuePolicy::Block);
     let depth = usize::try_from(params.i64("depth")?).unwrap_or(1);
     let max_len = usize::try_from(params.i64("max_message_len")?).unwrap_or(super::DEFAULT_MAX_MESSAGE_LEN);
-    Ok((participant, edge, EdgeSpec::new(depth, policy).max_message_len(max_len)))
+    let spin = Duration::from_micros(u64::try_from(params.i64("spin_us")?).unwrap_or(0));
+    Ok((participant, edge, EdgeSpec::new(depth, policy).max_message_len(max_len).spin(spin)))
 }
 
 /// Why the producing end of a crossing edge could not be opened.

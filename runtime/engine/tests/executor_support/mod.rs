@@ -314,6 +314,7 @@ impl GraphBuilder {
             type_name: type_name.into(),
             queue,
             policy,
+            spin: Duration::ZERO,
         });
         self
     }
