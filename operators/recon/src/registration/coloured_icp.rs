@@ -16,10 +16,8 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
 
 use super::{
-    KdTree, PointSet, RegistrationError, RegistrationResult, check_distance, check_nonempty, correspondences,
-    gauss_newton_step, limit_step, result_of,
+    IcpStopping, KdTree, PointSet, RegistrationError, RegistrationResult, check_distance, check_nonempty, iterate_icp,
 };
-use crate::se3::exp_twist;
 
 /// Settings of [`coloured_icp`]; defaults as Open3D's system at its finest scale.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -107,12 +105,15 @@ pub fn coloured_icp(
     let tree = KdTree::build(&target.points);
     let gradients = colour_gradients(target, &tree, options.gradient_radius, options.gradient_max_nn);
     let (wg, wc) = (options.lambda_geometric.sqrt(), (1.0 - options.lambda_geometric).sqrt());
-    let mut transform = *initial;
-    let mut pairs = correspondences(source, &tree, &transform, options.max_correspondence_distance);
-    let mut result = result_of(source, &pairs, transform, 0);
-    for iteration in 1..=options.max_iterations {
+    let stopping = IcpStopping {
+        max_correspondence_distance: options.max_correspondence_distance,
+        max_iterations: options.max_iterations,
+        relative_fitness: options.relative_fitness,
+        relative_rmse: options.relative_rmse,
+    };
+    Ok(iterate_icp(source, &tree, initial, &stopping, |transform, pairs| {
         let (mut jtj, mut jtr) = (Matrix6::zeros(), Vector6::zeros());
-        for &(i, j, _) in &pairs {
+        for &(i, j, _) in pairs {
             let s = transform * source.points[i];
             let (p, n, d) = (target.points[j], target.normals[j], gradients[j]);
             let off = (s - p).dot(&n);
@@ -127,16 +128,6 @@ pub fn coloured_icp(
                 jtr += jac * (r * w);
             }
         }
-        let Some(step) = gauss_newton_step(&jtj, &jtr) else { break };
-        let step = limit_step(step, options.max_correspondence_distance);
-        transform = exp_twist(&step) * transform;
-        pairs = correspondences(source, &tree, &transform, options.max_correspondence_distance);
-        let next = result_of(source, &pairs, transform, iteration);
-        let settled = next.settled_since(&result, options.relative_fitness, options.relative_rmse);
-        result = next;
-        if settled {
-            break;
-        }
-    }
-    Ok(result)
+        (jtj, jtr)
+    }))
 }

@@ -5,10 +5,8 @@
 use nalgebra::{Isometry3, Matrix6, Vector6};
 
 use super::{
-    KdTree, PointSet, RegistrationError, RegistrationResult, check_distance, check_nonempty, correspondences,
-    gauss_newton_step, limit_step, result_of,
+    IcpStopping, KdTree, PointSet, RegistrationError, RegistrationResult, check_distance, check_nonempty, iterate_icp,
 };
-use crate::se3::exp_twist;
 
 /// Settings of [`point_to_plane_icp`]; defaults are Open3D's `ICPConvergenceCriteria` with
 /// the system's 0.07 m correspondence distance.
@@ -45,12 +43,15 @@ pub fn point_to_plane_icp(
         return Err(RegistrationError::Missing { cloud: "target", what: "normals" });
     }
     let tree = KdTree::build(&target.points);
-    let mut transform = *initial;
-    let mut pairs = correspondences(source, &tree, &transform, options.max_correspondence_distance);
-    let mut result = result_of(source, &pairs, transform, 0);
-    for iteration in 1..=options.max_iterations {
+    let stopping = IcpStopping {
+        max_correspondence_distance: options.max_correspondence_distance,
+        max_iterations: options.max_iterations,
+        relative_fitness: options.relative_fitness,
+        relative_rmse: options.relative_rmse,
+    };
+    Ok(iterate_icp(source, &tree, initial, &stopping, |transform, pairs| {
         let (mut jtj, mut jtr) = (Matrix6::zeros(), Vector6::zeros());
-        for &(i, j, _) in &pairs {
+        for &(i, j, _) in pairs {
             let s = transform * source.points[i];
             let (q, n) = (target.points[j], target.normals[j]);
             let r = (s - q).dot(&n);
@@ -59,16 +60,6 @@ pub fn point_to_plane_icp(
             jtj += jac * jac.transpose();
             jtr += jac * r;
         }
-        let Some(step) = gauss_newton_step(&jtj, &jtr) else { break };
-        let step = limit_step(step, options.max_correspondence_distance);
-        transform = exp_twist(&step) * transform;
-        pairs = correspondences(source, &tree, &transform, options.max_correspondence_distance);
-        let next = result_of(source, &pairs, transform, iteration);
-        let settled = next.settled_since(&result, options.relative_fitness, options.relative_rmse);
-        result = next;
-        if settled {
-            break;
-        }
-    }
-    Ok(result)
+        (jtj, jtr)
+    }))
 }

@@ -207,3 +207,40 @@ pub(crate) mod test_clouds;
 
 #[cfg(test)]
 mod tests;
+
+/// When the Gauss–Newton loop of an ICP variant stops.
+pub(crate) struct IcpStopping {
+    pub max_correspondence_distance: f64,
+    pub max_iterations: usize,
+    pub relative_fitness: f64,
+    pub relative_rmse: f64,
+}
+
+/// The loop point-to-plane and coloured ICP share: correspondences under the current transform,
+/// normal equations from `normal_equations(transform, pairs)`, one limited Gauss–Newton step on
+/// se(3), until fitness and RMSE settle or the iterations run out.
+pub(crate) fn iterate_icp(
+    source: &PointSet,
+    tree: &KdTree<'_>,
+    initial: &Isometry3<f64>,
+    stopping: &IcpStopping,
+    mut normal_equations: impl FnMut(&Isometry3<f64>, &[(usize, usize, f64)]) -> (Matrix6<f64>, Vector6<f64>),
+) -> RegistrationResult {
+    let distance = stopping.max_correspondence_distance;
+    let mut transform = *initial;
+    let mut pairs = correspondences(source, tree, &transform, distance);
+    let mut result = result_of(source, &pairs, transform, 0);
+    for iteration in 1..=stopping.max_iterations {
+        let (jtj, jtr) = normal_equations(&transform, &pairs);
+        let Some(step) = gauss_newton_step(&jtj, &jtr) else { break };
+        transform = crate::se3::exp_twist(&limit_step(step, distance)) * transform;
+        pairs = correspondences(source, tree, &transform, distance);
+        let next = result_of(source, &pairs, transform, iteration);
+        let settled = next.settled_since(&result, stopping.relative_fitness, stopping.relative_rmse);
+        result = next;
+        if settled {
+            break;
+        }
+    }
+    result
+}
