@@ -511,22 +511,69 @@ def horn_alignment(est, gt):
     return T
 
 
+def pose_alignment(estimated_poses, true_poses):
+    """Rigid transform T that best maps the estimated camera POSES onto the true ones, rotations
+    included: R = the rotation nearest Σ R_true R_estᵀ (chordal mean), t = mean(t_true - R t_est).
+
+    The map is placed with this, not with the Horn fit of positions alone: positions on a camera
+    path a metre or two across fix the rotation only as well as their millimetres of error allow
+    (e.g. 5 mm over 1 m is 0.3°, i.e. 15 mm at 3 m range), while every estimated pose carries its
+    orientation, which odometry gets to hundredths of a degree."""
+    import numpy as np
+    M = sum(g[:3, :3] @ e[:3, :3].T for e, g in zip(estimated_poses, true_poses))
+    U, _, Vt = np.linalg.svd(M)
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    t = np.mean([g[:3, 3] - R @ e[:3, 3] for e, g in zip(estimated_poses, true_poses)], axis=0)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def rotation_angle_deg(R) -> float:
+    import numpy as np
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
 def trajectory_metrics(estimated: list, truth: list) -> dict:
-    """ATE RMSE over frames that have both poses: after Horn alignment, and after aligning the
-    first pose only. Returns the Horn transform too (it places the mesh for Chamfer)."""
+    """ATE over frames that have both poses, after three placements of the estimate: the pose
+    alignment (rotations and positions, `pose_alignment`; it also places the mesh), the Horn fit
+    of positions only, and the first pose. Also the rotation error after the pose alignment and
+    the relative pose error between consecutive frames (drift per frame, independent of any
+    placement). Returns the transforms too."""
     import numpy as np
     pairs = [(e, g) for e, g in zip(estimated, truth) if e is not None and g is not None]
     if len(pairs) < 3:
         return {"frames": len(pairs)}
     est = np.array([e[:3, 3] for e, _ in pairs])
     gt = np.array([g[:3, 3] for _, g in pairs])
-    T = horn_alignment(est, gt)
-    aligned = est @ T[:3, :3].T + T[:3, 3]
-    ate_horn = float(np.sqrt(((aligned - gt) ** 2).sum(1).mean()))
-    first = pairs[0][1] @ np.linalg.inv(pairs[0][0])
-    anchored = np.array([(first @ e)[:3, 3] for e, _ in pairs])
-    ate_first = float(np.sqrt(((anchored - gt) ** 2).sum(1).mean()))
-    return {"frames": len(pairs), "ate_horn_m": ate_horn, "ate_first_m": ate_first, "alignment": T}
+
+    def ate(T):
+        placed = est @ T[:3, :3].T + T[:3, 3]
+        return float(np.sqrt(((placed - gt) ** 2).sum(1).mean()))
+
+    alignments = {
+        "pose": pose_alignment([e for e, _ in pairs], [g for _, g in pairs]),
+        "horn": horn_alignment(est, gt),
+        "first": pairs[0][1] @ np.linalg.inv(pairs[0][0]),
+    }
+    R = alignments["pose"][:3, :3]
+    rotation = [rotation_angle_deg(g[:3, :3].T @ R @ e[:3, :3]) for e, g in pairs]
+    rpe_t, rpe_r = [], []
+    for (e0, g0), (e1, g1) in zip(pairs, pairs[1:]):
+        error = np.linalg.inv(np.linalg.inv(g0) @ g1) @ (np.linalg.inv(e0) @ e1)
+        rpe_t.append(np.linalg.norm(error[:3, 3]))
+        rpe_r.append(rotation_angle_deg(error[:3, :3]))
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
+    return {
+        "frames": len(pairs),
+        "ate_pose_m": ate(alignments["pose"]),
+        "ate_horn_m": ate(alignments["horn"]),
+        "ate_first_m": ate(alignments["first"]),
+        "rotation_rmse_deg": rms(rotation),
+        "rpe_translation_m": rms(rpe_t),
+        "rpe_rotation_deg": rms(rpe_r),
+        "alignments": alignments,
+    }
 
 
 def point_triangle_distance(p, a, b, c):
@@ -700,25 +747,59 @@ def read_mesh_vertices(path: Path):
     return v
 
 
-def surface_metrics(result: dict, gt: GroundTruthSurface, seen_samples, cap: float) -> dict:
+def chamfer_parts(vertices, gt: "GroundTruthSurface", seen_samples, cap: float) -> dict:
     import numpy as np
     from scipy.spatial import cKDTree
-    vertices = read_mesh_vertices(Path(result["mesh"]))
-    if len(vertices) == 0:
-        return {"vertices": 0}
-    T = result.get("alignment")
-    if T is not None:
-        vertices = vertices @ T[:3, :3].T + T[:3, 3]
     accuracy = gt.distance(vertices)
     d, _ = cKDTree(vertices).query(seen_samples, distance_upper_bound=cap)
     completeness = np.minimum(d, cap)
     return {
-        "vertices": int(len(vertices)),
         "accuracy_m": float(accuracy.mean()),
         "accuracy_median_m": float(np.median(accuracy)),
         "completeness_m": float(completeness.mean()),
+        "chamfer_m": float(0.5 * (accuracy.mean() + completeness.mean())),
         "recall_1cm": float((completeness < 0.01).mean()),
     }
+
+
+def icp_to_ground_truth(vertices, gt: "GroundTruthSurface", seen, start, max_distance: float = 0.03):
+    """Point-to-plane ICP of the mesh vertices onto the seen ground-truth samples (normals from
+    their triangles), from `start`: the rigid placement that fits the MAP best, whatever the
+    trajectory says (the Tanks and Temples protocol: trajectory alignment, then ICP)."""
+    import numpy as np
+    import open3d as o3d
+    a, b, c = gt._a, gt._b, gt._c
+    normals = np.cross(b - a, c - a)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-12)[:, None]
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(gt.samples[seen]))
+    target.normals = o3d.utility.Vector3dVector(normals[gt.sample_triangle[seen]])
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(vertices[:: max(1, len(vertices) // 500_000)]))
+    reg = o3d.pipelines.registration
+    fit = reg.registration_icp(source, target, max_distance, start, reg.TransformationEstimationPointToPlane(),
+                               reg.ICPConvergenceCriteria(max_iteration=50))
+    return np.asarray(fit.transformation)
+
+
+def surface_metrics(result: dict, gt: "GroundTruthSurface", seen, cap: float) -> dict:
+    """Chamfer parts with the mesh placed by the pose alignment (the headline), and the Chamfer
+    with the Horn (positions only) placement and after ICP onto the ground truth."""
+    import numpy as np
+    vertices = read_mesh_vertices(Path(result["mesh"]))
+    if len(vertices) == 0:
+        return {"vertices": 0}
+    alignments = result.get("ate", {}).get("alignments", {})
+    seen_samples = gt.samples[seen]
+    place = lambda T: vertices @ T[:3, :3].T + T[:3, 3]  # noqa: E731
+    pose = alignments.get("pose", np.eye(4))
+    out = {"vertices": int(len(vertices)), **chamfer_parts(place(pose), gt, seen_samples, cap)}
+    if "horn" in alignments:
+        out["chamfer_horn_m"] = chamfer_parts(place(alignments["horn"]), gt, seen_samples, cap)["chamfer_m"]
+    icp = icp_to_ground_truth(vertices, gt, seen, pose)
+    moved = np.linalg.inv(pose) @ icp
+    out["chamfer_icp_m"] = chamfer_parts(place(icp), gt, seen_samples, cap)["chamfer_m"]
+    out["icp_moved_mm"] = float(np.linalg.norm(moved[:3, 3]) * 1e3)
+    out["icp_moved_deg"] = rotation_angle_deg(moved[:3, :3])
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -738,15 +819,24 @@ def table(results: list[dict], meta: dict) -> str:
     rows.append(("frames (with ATE pose)", [f"{meta['frames']} ({r.get('ate', {}).get('frames', 0)})" for r in results]))
     rows.append(("TSDF voxel (mm)", [fmt(r.get("voxel"), 1e3, 3) for r in results]))
     rows.append(("mesh vertices", [str(r.get("surface", {}).get("vertices", "-")) for r in results]))
-    rows.append(("accuracy: mean recon→GT (mm)", [fmt(r.get("surface", {}).get("accuracy_m"), 1e3) for r in results]))
-    rows.append((f"completeness: mean seen GT→recon, cap {meta['cap'] * 100:.0f} cm (mm)",
-                 [fmt(r.get("surface", {}).get("completeness_m"), 1e3) for r in results]))
-    rows.append(("Chamfer = (acc + comp) / 2 (mm)",
-                 [fmt(0.5 * (r["surface"]["accuracy_m"] + r["surface"]["completeness_m"]), 1e3)
-                  if "accuracy_m" in r.get("surface", {}) else "-" for r in results]))
-    rows.append(("seen GT within 1 cm (%)", [fmt(r.get("surface", {}).get("recall_1cm"), 100, 1) for r in results]))
-    rows.append(("ATE RMSE, Horn rigid (mm)", [fmt(r.get("ate", {}).get("ate_horn_m"), 1e3) for r in results]))
-    rows.append(("ATE RMSE, first pose (mm)", [fmt(r.get("ate", {}).get("ate_first_m"), 1e3) for r in results]))
+    surf = lambda key, scale=1e3, digits=2: [fmt(r.get("surface", {}).get(key), scale, digits) for r in results]  # noqa: E731
+    traj = lambda key, scale=1e3, digits=2: [fmt(r.get("ate", {}).get(key), scale, digits) for r in results]  # noqa: E731
+    rows.append(("accuracy: mean recon→GT (mm)", surf("accuracy_m")))
+    rows.append((f"completeness: mean seen GT→recon, cap {meta['cap'] * 100:.0f} cm (mm)", surf("completeness_m")))
+    rows.append(("Chamfer = (acc + comp) / 2 (mm)", surf("chamfer_m")))
+    rows.append(("seen GT within 1 cm (%)", surf("recall_1cm", 100, 1)))
+    rows.append(("Chamfer, mesh placed by Horn fit of positions only (mm)", surf("chamfer_horn_m")))
+    rows.append(("Chamfer, mesh placed by ICP onto GT (mm)", surf("chamfer_icp_m")))
+    rows.append(("  ICP moved the mesh by (mm / deg)",
+                 [f"{fmt(r.get('surface', {}).get('icp_moved_mm'), 1, 1)} / "
+                  f"{fmt(r.get('surface', {}).get('icp_moved_deg'), 1, 2)}" for r in results]))
+    rows.append(("ATE RMSE, pose alignment (mm)", traj("ate_pose_m")))
+    rows.append(("rotation error RMSE, pose alignment (deg)", traj("rotation_rmse_deg", 1, 3)))
+    rows.append(("ATE RMSE, Horn fit of positions (mm)", traj("ate_horn_m")))
+    rows.append(("ATE RMSE, first pose (mm)", traj("ate_first_m")))
+    rows.append(("RPE per frame: translation (mm) / rotation (deg)",
+                 [f"{fmt(r.get('ate', {}).get('rpe_translation_m'), 1e3, 2)} / "
+                  f"{fmt(r.get('ate', {}).get('rpe_rotation_deg'), 1, 4)}" for r in results]))
     for key, _, label in OPEN3D_STAGES:
         rows.append((f"time: {label} (s)", [fmt(r["stages"].get(key), 1, 1) if r["system"] == "open3d" else ""
                                             for r in results]))
@@ -780,7 +870,7 @@ def table(results: list[dict], meta: dict) -> str:
 
 
 def strip_for_json(result: dict) -> dict:
-    return {k: v for k, v in result.items() if k not in ("alignment", "surface", "ate")}
+    return {k: v for k, v in result.items() if k not in ("surface", "ate")}
 
 
 def stage_two(args: argparse.Namespace) -> None:
@@ -838,7 +928,6 @@ def stage_two(args: argparse.Namespace) -> None:
     else:
         seen = gt.seen_mask(truth, intrinsic, 0.3, args.visible_depth_max, args.visibility_stride)
         np.save(cache, seen)
-    seen_samples = gt.samples[seen]
     print(f"  {len(gt.samples)} samples over {gt.area:.1f} m², {seen.sum()} seen ({time.monotonic() - started:.0f} s)",
           flush=True)
 
@@ -849,22 +938,21 @@ def stage_two(args: argparse.Namespace) -> None:
         else:
             estimated = poses_at(frames, read_tum_trajectory(Path(r["trajectory"])))
         r["ate"] = trajectory_metrics(estimated, truth)
-        r["alignment"] = r["ate"].get("alignment")
-        r["surface"] = surface_metrics(r, gt, seen_samples, args.completeness_cap)
+        r["surface"] = surface_metrics(r, gt, seen, args.completeness_cap)
 
     ordered = [results[s] for s in ("open3d", "cellflow", "cellflow_gt") if s in results]
     meta = {"frames": len(frames), "cap": args.completeness_cap}
     text = table(ordered, meta)
     header = (f"sequence {seq} ({len(frames)} frames, {intrinsic['width']}x{intrinsic['height']}); "
               f"GT mesh {gt.area:.1f} m², {seen.sum()} of {len(gt.samples)} samples seen "
-              f"(z < {args.visible_depth_max} m); meshes placed by the Horn alignment of their trajectory; "
+              f"(z < {args.visible_depth_max} m); meshes placed by the rigid fit of their camera poses (rotations and positions) to the ground truth; "
               f"{os.cpu_count()} CPUs")
     print("\n" + header + "\n" + text)
     for r in ordered:
         if r["system"] != "open3d":
             print(f"{r['system']} commit: {r.get('commit')}; graph wall (summary): {fmt(r.get('graph_wall_s'), 1, 1)} s")
     (work / "table.md").write_text(header + "\n\n" + text + "\n")
-    metrics = {r["system"]: dict(strip_for_json(r), ate={k: v for k, v in r["ate"].items() if k != "alignment"},
+    metrics = {r["system"]: dict(strip_for_json(r), ate={k: v for k, v in r["ate"].items() if k != "alignments"},
                                  surface=r["surface"]) for r in ordered}
     (work / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     print(f"\ntable: {work / 'table.md'}, numbers: {work / 'metrics.json'}")
