@@ -127,4 +127,78 @@ mod tests {
         assert_eq!(tree.nearest(&Point3::new(5.0, 5.0, 5.0), 0.5), None, "nothing within the radius");
         assert_eq!(KdTree::build(&[]).nearest(&Point3::origin(), 1.0), None);
     }
+
+    /// ns per query of `nearest` (ICP correspondences) and `knn_into` (normals k = 30, FPFH
+    /// k = 101), and ms per ICP call, on two 640×480 views of the test scene at 5 cm, one thread
+    /// for the queries; the best of several rounds. Run with
+    /// `cargo test --release -p cellflow-recon kd_tree_timing -- --ignored --nocapture`.
+    #[test]
+    #[ignore = "timing, for docs/benchmarks.md"]
+    fn kd_tree_timing_640x480_at_5cm() {
+        use crate::registration::{
+            ColouredIcpOptions, DEFAULT_MAX_CORRESPONDENCE, DEFAULT_VOXEL, IcpOptions, PointSet, coloured_icp,
+            point_to_plane_icp,
+        };
+        use crate::test_scene::{camera, render};
+        use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+        use std::time::{Duration, Instant};
+
+        let cloud_of = |pose: &Isometry3<f64>| {
+            let full = PointSet::from_observation(&render(camera(640, 480), pose).observation(), 0.3, 3.0).unwrap();
+            let mut cloud = full.voxel_down_sample(DEFAULT_VOXEL);
+            cloud.estimate_normals(2.0 * DEFAULT_VOXEL, 30, &Point3::origin());
+            cloud
+        };
+        let moved = Isometry3::from_parts(
+            Translation3::new(0.03, -0.01, 0.02),
+            UnitQuaternion::from_euler_angles(0.01, 0.03, -0.01),
+        );
+        let (target, source) = (cloud_of(&Isometry3::identity()), cloud_of(&moved));
+        let best_of = |rounds: usize, f: &mut dyn FnMut()| {
+            (0..rounds)
+                .map(|_| {
+                    let start = Instant::now();
+                    f();
+                    start.elapsed()
+                })
+                .min()
+                .unwrap_or(Duration::ZERO)
+        };
+        let per_query = |d: Duration| d.as_nanos() as f64 / source.len() as f64;
+        let build = best_of(20, &mut || {
+            std::hint::black_box(KdTree::build(&target.points));
+        });
+        let tree = KdTree::build(&target.points);
+        let nearest = best_of(20, &mut || {
+            for p in &source.points {
+                std::hint::black_box(tree.nearest(p, DEFAULT_MAX_CORRESPONDENCE));
+            }
+        });
+        let mut found = Vec::new();
+        let mut knn = |k: usize, radius: f64| {
+            best_of(5, &mut || {
+                for p in &source.points {
+                    tree.knn_into(p, k, radius, &mut found);
+                    std::hint::black_box(&found);
+                }
+            })
+        };
+        let (knn30, knn101) = (knn(30, 2.0 * DEFAULT_VOXEL), knn(101, 5.0 * DEFAULT_VOXEL));
+        let id = Isometry3::identity();
+        let p2p = best_of(5, &mut || {
+            std::hint::black_box(point_to_plane_icp(&source, &target, &id, &IcpOptions::default()).unwrap());
+        });
+        let col = best_of(5, &mut || {
+            std::hint::black_box(coloured_icp(&source, &target, &id, &ColouredIcpOptions::default()).unwrap());
+        });
+        eprintln!(
+            "{} target / {} source points at 5 cm: build {build:?}; nearest {:.0} ns; knn k=30 r=0.1 {:.0} ns; \
+             knn k=101 r=0.25 {:.0} ns per query; p2p ICP {p2p:?}; coloured ICP {col:?}",
+            target.len(),
+            source.len(),
+            per_query(nearest),
+            per_query(knn30),
+            per_query(knn101)
+        );
+    }
 }
