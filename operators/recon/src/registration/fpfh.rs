@@ -11,6 +11,7 @@
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
+use super::feature_match::nearest_neighbours;
 use super::{KdTree, PointSet, RegistrationError, check_distance};
 
 pub const FPFH_BINS: usize = 33;
@@ -55,27 +56,19 @@ pub fn fpfh(cloud: &PointSet, radius: f64, max_nn: usize) -> Result<Fpfh, Regist
         return Err(RegistrationError::Missing { cloud: "feature", what: "normals" });
     }
     let tree = KdTree::build(&cloud.points);
-    let neighbourhoods: Vec<Vec<(f64, u32)>> = cloud
-        .points
-        .par_iter()
-        .map(|p| {
-            let mut n = Vec::new();
-            tree.knn_into(p, max_nn + 1, radius, &mut n);
-            n
-        })
-        .collect();
+    let neighbourhoods = Neighbourhoods::search(&tree, &cloud.points, max_nn + 1, radius);
     let spfh: Vec<[f64; FPFH_BINS]> = (0..cloud.len())
         .into_par_iter()
         .map(|i| {
             let (p, n) = (cloud.points[i].coords, cloud.normals[i]);
             let mut h = [0.0; FPFH_BINS];
-            let others: Vec<u32> = neighbourhoods[i].iter().map(|x| x.1).filter(|&j| j as usize != i).collect();
-            if others.is_empty() {
+            let others = || neighbourhoods.of(i).iter().map(|x| x.1 as usize).filter(|&j| j != i);
+            let count = others().count();
+            if count == 0 {
                 return h;
             }
-            let increment = 100.0 / others.len() as f64;
-            for j in others {
-                let j = j as usize;
+            let increment = 100.0 / count as f64;
+            for j in others() {
                 if let Some([theta, alpha, phi]) = pair_features(&p, &n, &cloud.points[j].coords, &cloud.normals[j]) {
                     h[bin(theta, -std::f64::consts::PI, std::f64::consts::PI)] += increment;
                     h[11 + bin(alpha, -1.0, 1.0)] += increment;
@@ -89,7 +82,7 @@ pub fn fpfh(cloud: &PointSet, radius: f64, max_nn: usize) -> Result<Fpfh, Regist
         .into_par_iter()
         .map(|i| {
             let mut h = spfh[i];
-            for &(d2, j) in &neighbourhoods[i] {
+            for &(d2, j) in neighbourhoods.of(i) {
                 let j = j as usize;
                 if j == i || d2 <= 0.0 {
                     continue;
@@ -112,6 +105,48 @@ pub fn fpfh(cloud: &PointSet, radius: f64, max_nn: usize) -> Result<Fpfh, Regist
         })
         .collect();
     Ok(Fpfh { histograms })
+}
+
+/// Every point's neighbours (squared distance, index; nearest first) in one flat array:
+/// point `i`'s are `entries[starts[i]..starts[i + 1]]`. One allocation per batch of points
+/// instead of one per point.
+struct Neighbourhoods {
+    starts: Vec<usize>,
+    entries: Vec<(f64, u32)>,
+}
+
+impl Neighbourhoods {
+    /// Points searched per rayon task, each task reusing one k-NN buffer.
+    const POINTS_PER_TASK: usize = 256;
+
+    fn search(tree: &KdTree<'_>, points: &[nalgebra::Point3<f64>], k: usize, radius: f64) -> Neighbourhoods {
+        let batches: Vec<(Vec<usize>, Vec<(f64, u32)>)> = points
+            .par_chunks(Self::POINTS_PER_TASK)
+            .map(|batch| {
+                let (mut counts, mut entries, mut found) = (Vec::with_capacity(batch.len()), Vec::new(), Vec::new());
+                for p in batch {
+                    tree.knn_into(p, k, radius, &mut found);
+                    counts.push(found.len());
+                    entries.extend_from_slice(&found);
+                }
+                (counts, entries)
+            })
+            .collect();
+        let mut starts = Vec::with_capacity(points.len() + 1);
+        starts.push(0);
+        let mut entries = Vec::with_capacity(batches.iter().map(|b| b.1.len()).sum());
+        for (counts, batch) in batches {
+            for count in counts {
+                starts.push(starts[starts.len() - 1] + count);
+            }
+            entries.extend_from_slice(&batch);
+        }
+        Neighbourhoods { starts, entries }
+    }
+
+    fn of(&self, i: usize) -> &[(f64, u32)] {
+        &self.entries[self.starts[i]..self.starts[i + 1]]
+    }
 }
 
 #[cfg(test)]
@@ -145,6 +180,22 @@ mod tests {
     }
 
     #[test]
+    fn flat_neighbourhoods_are_each_points_own_search() {
+        let cloud = room_cloud(0.05);
+        let tree = KdTree::build(&cloud.points);
+        let flat = Neighbourhoods::search(&tree, &cloud.points, 101, 0.25);
+        assert!(cloud.len() > Neighbourhoods::POINTS_PER_TASK, "spans several batches");
+        assert_eq!(flat.starts.len(), cloud.len() + 1);
+        let mut found = Vec::new();
+        for (i, p) in cloud.points.iter().enumerate() {
+            tree.knn_into(p, 101, 0.25, &mut found);
+            assert_eq!(flat.of(i), &found[..], "point {i}");
+        }
+        let none = Neighbourhoods::search(&tree, &[], 101, 0.25);
+        assert_eq!((none.starts, none.entries.len()), (vec![0], 0));
+    }
+
+    #[test]
     fn a_cloud_without_normals_is_refused() {
         let cloud = PointSet { points: vec![nalgebra::Point3::origin()], ..PointSet::default() };
         assert!(matches!(fpfh(&cloud, 0.25, 10), Err(RegistrationError::Missing { what: "normals", .. })));
@@ -153,22 +204,10 @@ mod tests {
 
 impl Fpfh {
     /// For each histogram of `self`, the index of the nearest one in `other` (squared Euclidean
-    /// distance; brute force: 33-D k-d trees prune little, and the clouds here are
-    /// voxel-downsampled). The feature matching of RANSAC and of FGR.
+    /// distance, exact; the first on ties; 0 when `other` is empty). The feature matching of
+    /// RANSAC and of FGR; see [`super::feature_match`] for how.
     pub(crate) fn nearest_in(&self, other: &Fpfh) -> Vec<usize> {
-        self.histograms
-            .par_iter()
-            .map(|h| {
-                let mut best = (f32::INFINITY, 0);
-                for (j, g) in other.histograms.iter().enumerate() {
-                    let d: f32 = h.iter().zip(g).map(|(x, y)| (x - y) * (x - y)).sum();
-                    if d < best.0 {
-                        best = (d, j);
-                    }
-                }
-                best.1
-            })
-            .collect()
+        nearest_neighbours(&self.histograms, &other.histograms)
     }
 }
 

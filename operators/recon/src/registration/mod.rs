@@ -10,6 +10,7 @@
 //! Transforms map **source into target** (`target_from_source`).
 
 mod coloured_icp;
+mod feature_match;
 mod fgr;
 mod fpfh;
 mod icp;
