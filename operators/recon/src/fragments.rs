@@ -106,31 +106,50 @@ pub fn build_fragment(
         return Err(FragmentError::BadKeyframeInterval);
     }
     let o = &options.odometry;
-    let mut prepared = Vec::with_capacity(frames.len());
-    let mut clouds = Vec::with_capacity(frames.len());
-    let mut dense = Vec::with_capacity(frames.len());
-    for (i, f) in frames.iter().enumerate() {
-        prepared.push(OdometryFrame::new(f, o).map_err(|source| FragmentError::Odometry { frame: i, source })?);
-        let full = PointSet::from_observation(f, o.depth_min, o.depth_max)
-            .map_err(|source| FragmentError::Frame { frame: i, source })?;
-        let mut cloud = full.voxel_down_sample(options.voxel);
-        cloud.estimate_normals(2.0 * options.voxel, 30, &Point3::origin());
-        clouds.push(cloud);
-        dense.push(full.voxel_down_sample(options.voxel / DENSE_FACTOR));
-    }
     let d = options.max_correspondence_distance;
     let registration = |from, to| move |source| FragmentError::Registration { from, to, source };
+    let is_keyframe = |i: usize| i % options.keyframe_interval == 0;
 
-    // 1. Odometry edges (source i, target i + 1).
+    // What one frame contributes: its odometry pyramid and dense cloud (needed only for the
+    // pairs it is part of, so at most two frames' worth are alive at a time: at 640×480 the
+    // pyramids alone are ~10 MB a frame, 1 GB for a fragment kept whole) and, for keyframes,
+    // the registration-voxel cloud with normals the loop closures use.
+    struct Prepared {
+        odometry: OdometryFrame,
+        dense: PointSet,
+        has_points: bool,
+    }
+    // The keyframes' clouds, in keyframe order (frame `k * keyframe_interval` is `clouds[k]`).
+    let mut clouds: Vec<PointSet> = Vec::with_capacity(frames.len().div_ceil(options.keyframe_interval));
+    let mut prepare = |i: usize| -> Result<Prepared, FragmentError> {
+        let f = &frames[i];
+        let odometry = OdometryFrame::new(f, o).map_err(|source| FragmentError::Odometry { frame: i, source })?;
+        let full = PointSet::from_observation(f, o.depth_min, o.depth_max)
+            .map_err(|source| FragmentError::Frame { frame: i, source })?;
+        if is_keyframe(i) {
+            let mut cloud = full.voxel_down_sample(options.voxel);
+            cloud.estimate_normals(2.0 * options.voxel, 30, &Point3::origin());
+            clouds.push(cloud);
+        }
+        Ok(Prepared {
+            odometry,
+            dense: full.voxel_down_sample(options.voxel / DENSE_FACTOR),
+            has_points: !full.is_empty(),
+        })
+    };
+
+    // 1. Odometry edges (source i, target i + 1), over a sliding window of two prepared frames.
     let mut graph = PoseGraph { nodes: vec![world_from_first], edges: Vec::new() };
     let mut failures = Vec::new();
+    let mut older = prepare(0)?;
     for i in 0..frames.len() - 1 {
+        let newer = prepare(i + 1)?;
         // The newer frame is the source, as in `recon/odometry` (the direction its tests cover).
-        let result = estimate_motion(&prepared[i + 1], &prepared[i], &Isometry3::identity(), o)
+        let result = estimate_motion(&newer.odometry, &older.odometry, &Isometry3::identity(), o)
             .map_err(|source| FragmentError::Odometry { frame: i + 1, source })?;
-        let (motion, info) = if result.is_success() && !clouds[i].is_empty() && !clouds[i + 1].is_empty() {
+        let (motion, info) = if result.is_success() && older.has_points && newer.has_points {
             let t = result.target_from_source.inverse();
-            (t, information_matrix(&dense[i], &dense[i + 1], d, &t).map_err(registration(i, i + 1))?)
+            (t, information_matrix(&older.dense, &newer.dense, d, &t).map_err(registration(i, i + 1))?)
         } else {
             failures.push(i + 1);
             (Isometry3::identity(), Matrix6::identity() * 1e-6)
@@ -138,7 +157,9 @@ pub fn build_fragment(
         let next = graph.nodes[i] * motion.inverse();
         graph.nodes.push(next);
         graph.edges.push(PoseGraphEdge::new(i, i + 1, motion, info, false));
+        older = newer;
     }
+    drop(older);
     let odometry_poses = graph.nodes.clone();
 
     // 2. Loop closures between keyframes.
@@ -148,35 +169,36 @@ pub fn build_fragment(
         gradient_radius: 2.0 * options.voxel,
         ..Default::default()
     };
-    let mut features = vec![None; frames.len()];
+    let mut features = vec![None; keyframes.len()];
     let mut loop_closures = Vec::new();
     let mut global_registrations = 0;
     for (ka, &a) in keyframes.iter().enumerate() {
-        for &b in &keyframes[ka + 1..] {
-            if b == a + 1 || clouds[a].is_empty() || clouds[b].is_empty() {
+        for (kb, &b) in keyframes.iter().enumerate().skip(ka + 1) {
+            let (cloud_a, cloud_b) = (&clouds[ka], &clouds[kb]);
+            if b == a + 1 || cloud_a.is_empty() || cloud_b.is_empty() {
                 continue;
             }
             let guess = graph.nodes[b].inverse() * graph.nodes[a];
-            let mut best = coloured_icp(&clouds[a], &clouds[b], &guess, &icp).map_err(registration(a, b))?;
+            let mut best = coloured_icp(cloud_a, cloud_b, &guess, &icp).map_err(registration(a, b))?;
             if best.fitness < options.min_loop_fitness {
                 global_registrations += 1;
-                for k in [a, b] {
+                for k in [ka, kb] {
                     if features[k].is_none() {
                         features[k] = Some(fpfh(&clouds[k], 5.0 * options.voxel, 100).map_err(registration(a, b))?);
                     }
                 }
-                let (fa, fb) = (features[a].as_ref().expect("computed"), features[b].as_ref().expect("computed"));
-                let coarse = ransac_global_registration(&clouds[a], &clouds[b], fa, fb, &options.ransac)
+                let (fa, fb) = (features[ka].as_ref().expect("computed"), features[kb].as_ref().expect("computed"));
+                let coarse = ransac_global_registration(cloud_a, cloud_b, fa, fb, &options.ransac)
                     .map_err(registration(a, b))?;
-                let refined = coloured_icp(&clouds[a], &clouds[b], &coarse.target_from_source, &icp)
-                    .map_err(registration(a, b))?;
+                let refined =
+                    coloured_icp(cloud_a, cloud_b, &coarse.target_from_source, &icp).map_err(registration(a, b))?;
                 if refined.fitness > best.fitness {
                     best = refined;
                 }
             }
             if best.fitness >= options.min_loop_fitness {
                 let t = best.target_from_source;
-                let info = information_matrix(&clouds[a], &clouds[b], d, &t).map_err(registration(a, b))?;
+                let info = information_matrix(cloud_a, cloud_b, d, &t).map_err(registration(a, b))?;
                 graph.edges.push(PoseGraphEdge::new(a, b, t, info, true));
                 loop_closures.push((a, b, best.fitness));
             }
