@@ -141,6 +141,8 @@ fn scan_task(queries: &[Histogram], panels: &[Panel], out: &mut [usize]) {
 }
 
 /// Scans `ROWS` queries against consecutive panels, the first being panel `first_panel`.
+/// (Index loops over fixed-size arrays: the shape LLVM unrolls and vectorises.)
+#[allow(clippy::needless_range_loop)]
 #[inline(always)]
 fn scan_block(rows: &[Histogram; ROWS], block: &[Panel], first_panel: usize, best: &mut LaneBest) {
     let lane_offsets: [u32; LANES] = std::array::from_fn(|l| l as u32);

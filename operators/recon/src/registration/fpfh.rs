@@ -12,6 +12,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 
 use super::feature_match::nearest_neighbours;
+use super::kd_tree::Neighbours;
 use super::{KdTree, PointSet, RegistrationError, check_distance};
 
 pub const FPFH_BINS: usize = 33;
@@ -112,7 +113,7 @@ pub fn fpfh(cloud: &PointSet, radius: f64, max_nn: usize) -> Result<Fpfh, Regist
 /// instead of one per point.
 struct Neighbourhoods {
     starts: Vec<usize>,
-    entries: Vec<(f64, u32)>,
+    entries: Neighbours,
 }
 
 impl Neighbourhoods {
@@ -120,7 +121,8 @@ impl Neighbourhoods {
     const POINTS_PER_TASK: usize = 256;
 
     fn search(tree: &KdTree<'_>, points: &[nalgebra::Point3<f64>], k: usize, radius: f64) -> Neighbourhoods {
-        let batches: Vec<(Vec<usize>, Vec<(f64, u32)>)> = points
+        // Per batch: each point's neighbour count, and the neighbours one after another.
+        let batches: Vec<(Vec<usize>, Neighbours)> = points
             .par_chunks(Self::POINTS_PER_TASK)
             .map(|batch| {
                 let (mut counts, mut entries, mut found) = (Vec::with_capacity(batch.len()), Vec::new(), Vec::new());
