@@ -76,7 +76,10 @@ fn ate_rmse(estimated: &Path, truth: &Path) -> (f64, usize) {
 /// Bounds = measured plus margin (2026-12-13, release build; ATE and accuracy also checked with
 /// Open3D against scene_mesh.ply). Prefix (5 frames, 1.5 cm voxels, odometry chain): ATE
 /// 0.46 mm, accuracy 4.1 mm, completeness 6.4 mm. Whole sequence (100 frames, 3/512 m voxels,
-/// loop closures): ATE 4.3 mm (max 7.3 mm), accuracy 3.1 mm, completeness 3.2 mm.
+/// loop closures): ATE 4.1 mm, accuracy 3.0 mm, completeness 3.1 mm, with odometry on all 99
+/// pairs (before the constant-velocity guess and the reverse-direction rescue 4 pairs failed
+/// and the loop closures bridged them: ATE 4.3 mm, max 7.3 mm, accuracy 3.1 mm, completeness
+/// 3.2 mm — the closures already did most of the work, hence the small gain).
 const PREFIX_BOUNDS: EstimateBounds = EstimateBounds { frames: 5, ate: 0.003, accuracy: 0.007, completeness: 0.010 };
 const FULL_BOUNDS: EstimateBounds = EstimateBounds { frames: 100, ate: 0.008, accuracy: 0.005, completeness: 0.006 };
 

@@ -1,7 +1,9 @@
 //! The first stage of thesis §4.2.1 (Open3D's `make_fragments`): a run of frames becomes one
 //! fragment with consistent poses.
 //!
-//! 1. **Odometry edges** between consecutive frames (estimated newer → older, then inverted) ([`crate::odometry::estimate_motion`]),
+//! 1. **Odometry edges** between consecutive frames (estimated newer → older, then inverted,
+//!    from the previous pair's motion — constant velocity — then from the identity)
+//!    ([`crate::odometry::estimate_motion_from_guesses`]),
 //!    weighted by the information matrix of their point clouds at the registration voxel. A
 //!    failed odometry becomes an identity edge of negligible information, so the graph stays
 //!    connected and the loop closures decide.
@@ -15,7 +17,7 @@
 
 use nalgebra::{Isometry3, Matrix6, Point3};
 
-use crate::odometry::{OdometryError, OdometryFrame, OdometryOptions, estimate_motion};
+use crate::odometry::{OdometryError, OdometryFrame, OdometryOptions, estimate_motion_from_guesses};
 use crate::pose_graph::{PoseGraph, PoseGraphEdge, PoseGraphError, PoseGraphOptions, PoseGraphReport};
 use crate::registration::{
     ColouredIcpOptions, PointSet, RansacOptions, RegistrationError, coloured_icp, fpfh, information_matrix,
@@ -142,15 +144,21 @@ pub fn build_fragment(
     let mut graph = PoseGraph { nodes: vec![world_from_first], edges: Vec::new() };
     let mut failures = Vec::new();
     let mut older = prepare(0)?;
+    // The last successful pair's `older_from_newer`: the constant-velocity initial guess.
+    let mut velocity: Option<Isometry3<f64>> = None;
     for i in 0..frames.len() - 1 {
         let newer = prepare(i + 1)?;
         // The newer frame is the source, as in `recon/odometry` (the direction its tests cover).
-        let result = estimate_motion(&newer.odometry, &older.odometry, &Isometry3::identity(), o)
+        let guesses: Vec<Isometry3<f64>> = velocity.into_iter().chain([Isometry3::identity()]).collect();
+        let result = estimate_motion_from_guesses(&newer.odometry, &older.odometry, &guesses, o)
             .map_err(|source| FragmentError::Odometry { frame: i + 1, source })?;
         let (motion, info) = if result.is_success() && older.has_points && newer.has_points {
+            velocity = Some(result.target_from_source);
             let t = result.target_from_source.inverse();
             (t, information_matrix(&older.dense, &newer.dense, d, &t).map_err(registration(i, i + 1))?)
         } else {
+            // A bad frame: the next pair starts from the identity again.
+            velocity = None;
             failures.push(i + 1);
             (Isometry3::identity(), Matrix6::identity() * 1e-6)
         };

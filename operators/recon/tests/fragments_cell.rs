@@ -90,3 +90,53 @@ fn second_stage_ate_against_chaining() {
     );
     assert!(registered.is_finite() && chained.is_finite());
 }
+
+/// Frame-to-frame odometry as `build_fragment` runs it (newer → older, the previous pair's
+/// motion as the initial guess, then the identity) on every consecutive pair of the bundled
+/// cell: 99 of 99 succeed, each within 2 mm and 0.1° of the true motion. Before the
+/// constant-velocity guess and the reverse-direction rescue, pairs 15→16, 56→57, 88→89 and
+/// 90→91 failed (too few correspondences after Gauss–Newton slid off from the identity).
+#[test]
+#[cfg_attr(debug_assertions, ignore = "99 pairs both ways round: seconds optimised, a minute unoptimised")]
+fn odometry_tracks_every_pair_of_the_bundled_cell() {
+    use cellflow_recon::Observation;
+    use cellflow_recon::odometry::{OdometryFrame, OdometryOptions, estimate_motion_from_guesses};
+    if std::env::var_os("CELLFLOW_TUM").is_some() {
+        eprintln!("CELLFLOW_TUM set: this test is about the bundled cell; skipped");
+        return;
+    }
+    let (messages, truth) = messages();
+    let options = OdometryOptions::default();
+    let frames: Vec<OdometryFrame> = messages
+        .iter()
+        .map(|m| {
+            let view = cellflow_api::schemas::RgbdFrameView::parse(m).expect("an RGB-D frame");
+            let o = Observation::from_frame(&view, Some(Isometry3::identity())).expect("a usable frame");
+            OdometryFrame::new(&o, &options).expect("a usable frame")
+        })
+        .collect();
+    let mut velocity: Option<Isometry3<f64>> = None;
+    let mut failed = Vec::new();
+    let mut worst = (0.0f64, 0.0f64);
+    for i in 0..frames.len() - 1 {
+        let older_from_newer = truth[i].inverse() * truth[i + 1];
+        let guesses: Vec<Isometry3<f64>> = velocity.into_iter().chain([Isometry3::identity()]).collect();
+        let r = estimate_motion_from_guesses(&frames[i + 1], &frames[i], &guesses, &options).expect("same cameras");
+        if !r.is_success() {
+            eprintln!("pair {i}->{}: {r:?}", i + 1);
+            failed.push(i + 1);
+            velocity = None;
+            continue;
+        }
+        velocity = Some(r.target_from_source);
+        let d = older_from_newer.inverse() * r.target_from_source;
+        let error = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+        if r.forward_failure.is_some() {
+            eprintln!("pair {i}->{}: kept the reverse estimate ({:?}); error {error:?}", i + 1, r.forward_failure);
+        }
+        worst = (worst.0.max(error.0), worst.1.max(error.1));
+    }
+    eprintln!("{} pairs, failed {failed:?}, worst error {:.2} mm {:.3}°", frames.len() - 1, worst.0 * 1e3, worst.1);
+    assert!(failed.is_empty(), "odometry failed on frames {failed:?}");
+    assert!(worst.0 < 0.002 && worst.1 < 0.1, "worst pair error {worst:?}");
+}

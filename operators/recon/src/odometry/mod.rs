@@ -206,6 +206,10 @@ pub struct OdometryResult {
     /// With [`OdometryOptions::check_inverse`]: how far the estimate made the other way round
     /// lies from this one (m, degrees), whichever of the two was kept.
     pub inverse_disagreement: Option<(f64, f64)>,
+    /// With [`OdometryOptions::check_inverse`]: set when the forward estimate failed (why) and
+    /// the reverse one was kept, inverted; fitness, residuals and cost are then the reverse
+    /// estimate's.
+    pub forward_failure: Option<OdometryFailure>,
     pub failure: Option<OdometryFailure>,
 }
 
@@ -229,6 +233,9 @@ impl OdometryResult {
 /// one motion; when they disagree, the one with the clearly lower residual cost (what Gauss–
 /// Newton minimises, per correspondence, at full resolution, at least 20 % lower) is kept, and
 /// when neither is clearly lower the pair is an [`OdometryFailure::Inconsistent`] failure.
+/// When the forward estimate fails its checks and the reverse one passes them, the reverse one
+/// is kept ([`OdometryResult::forward_failure`] says so); when both fail, the forward failure
+/// is reported.
 pub fn estimate_motion(
     source: &OdometryFrame,
     target: &OdometryFrame,
@@ -236,14 +243,29 @@ pub fn estimate_motion(
     options: &OdometryOptions,
 ) -> Result<OdometryResult, OdometryError> {
     let forward = estimate_one_way(source, target, initial, options)?;
-    if !options.check_inverse || forward.failure.is_some() {
+    if !options.check_inverse {
         return Ok(forward);
     }
     let backward = estimate_one_way(target, source, &initial.inverse(), options)?;
     if backward.failure.is_some() {
         // The reverse could not be made (e.g. the target's overlap is below the fitness bar
         // seen from its side): nothing to compare; the forward estimate stands on its own checks.
-        return Ok(forward);
+        return Ok(OdometryResult { iterations: forward.iterations + backward.iterations, ..forward });
+    }
+    if let Some(failure) = forward.failure {
+        // The forward estimate failed its checks and the reverse one passes the same checks:
+        // keep it, inverted. On graphs/data/cell_small (3.6° a frame at 160×120) this is what
+        // happens on pairs 15→16, 56→57 and 90→91 from the identity: newer → older ends with
+        // fitness 0.18, 0.17, 0.04 (below min_fitness 0.3) while older → newer lands within
+        // 1 mm and 0.02° of the true motion with fitness 0.46, 0.70, 0.64. (On 15→16 even the
+        // true motion scores only 0.18 newer → older: the fitness test is not symmetric.) Its
+        // figures of merit are the reverse estimate's (the target's pixels as the source).
+        return Ok(OdometryResult {
+            target_from_source: backward.target_from_source.inverse(),
+            iterations: forward.iterations + backward.iterations,
+            forward_failure: Some(failure),
+            ..backward
+        });
     }
     let gap = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
         let d = a.inverse() * b;
@@ -281,6 +303,34 @@ pub fn estimate_motion(
     Ok(OdometryResult { inverse_disagreement: Some(disagreement), ..kept })
 }
 
+/// [`estimate_motion`] from each initial guess in turn until one succeeds: the first success,
+/// or the last failure when none does (with the iterations of all tries).
+///
+/// For a sequence, pass the previous pair's motion first (constant velocity) and the identity
+/// second. Why: Gauss–Newton from the identity must cover the whole inter-frame motion; at
+/// 3.6° and 3.2 cm a frame (graphs/data/cell_small, 160×120) it ends off the motion in both
+/// directions on pair 88→89 (fitness 0.03 and 0.04), while from the previous pair's motion it
+/// starts within a fraction of a degree and lands within 1 mm. The identity after it catches a
+/// change of pace (a start, a stop) that would mislead the previous motion.
+pub fn estimate_motion_from_guesses(
+    source: &OdometryFrame,
+    target: &OdometryFrame,
+    guesses: &[Isometry3<f64>],
+    options: &OdometryOptions,
+) -> Result<OdometryResult, OdometryError> {
+    let first = guesses.first().copied().unwrap_or_else(Isometry3::identity);
+    let mut result = estimate_motion(source, target, &first, options)?;
+    let mut iterations = result.iterations;
+    for guess in guesses.iter().skip(1) {
+        if result.is_success() {
+            break;
+        }
+        result = estimate_motion(source, target, guess, options)?;
+        iterations += result.iterations;
+    }
+    Ok(OdometryResult { iterations, ..result })
+}
+
 /// One Gauss–Newton estimate of `target_from_source`, coarse to fine.
 fn estimate_one_way(
     source: &OdometryFrame,
@@ -309,6 +359,7 @@ fn estimate_one_way(
         conditioning: 0.0,
         cost: 0.0,
         inverse_disagreement: None,
+        forward_failure: None,
         failure: Some(failure),
     };
     if source.pyramid.valid_depth == 0 {
@@ -386,6 +437,7 @@ fn estimate_one_way(
             0.0
         },
         inverse_disagreement: None,
+        forward_failure: None,
         failure,
     })
 }

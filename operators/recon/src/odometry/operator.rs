@@ -1,7 +1,8 @@
 //! `recon/odometry`: frame-to-frame RGB-D odometry as an operator.
 //!
-//! Each `cellflow/RgbdFrame` is aligned to the previous usable one ([`estimate_motion`] with the
-//! previous frame as target, identity as the initial guess) and sent on:
+//! Each `cellflow/RgbdFrame` is aligned to the previous usable one
+//! ([`estimate_motion_from_guesses`] with the previous frame as target, the last estimated motion
+//! — constant velocity — and then the identity as initial guesses) and sent on:
 //!
 //! - `frame`: the same frame with `world_from_camera` set to the estimate. The message format
 //!   has no in-place pose update, so the pixels are copied once into the new message (about
@@ -24,7 +25,7 @@ use cellflow_api::{
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use super::{OdometryFrame, OdometryOptions, OdometryResult, estimate_motion};
+use super::{OdometryFrame, OdometryOptions, OdometryResult, estimate_motion_from_guesses};
 use crate::Observation;
 
 /// Schema names of this module's structured messages.
@@ -58,6 +59,9 @@ pub struct OdometryOperator {
     previous: Option<(OdometryFrame, Isometry3<f64>)>,
     /// The pose given to the last frame (kept by a failure).
     last_pose: Option<Isometry3<f64>>,
+    /// The last successful `target_from_source` (the constant-velocity guess); None after a
+    /// failure or a frame without depth.
+    velocity: Option<Isometry3<f64>>,
     failures: u64,
 }
 
@@ -150,6 +154,7 @@ impl Operator for OdometryOperator {
             node: ctx.node_id.clone(),
             previous: None,
             last_pose: None,
+            velocity: None,
             failures: 0,
         })
     }
@@ -163,8 +168,10 @@ impl Operator for OdometryOperator {
 
         let (pose, status) = match (&self.previous, self.last_pose) {
             (Some((target, world_from_target)), Some(last_pose)) => {
-                let result = estimate_motion(&current, target, &Isometry3::identity(), &self.options)
+                let guesses: Vec<Isometry3<f64>> = self.velocity.into_iter().chain([Isometry3::identity()]).collect();
+                let result = estimate_motion_from_guesses(&current, target, &guesses, &self.options)
                     .map_err(|e| OperatorError::BadInput(format!("frame {} ({}): {e}", view.index, view.frame_id)))?;
+                self.velocity = result.is_success().then_some(result.target_from_source);
                 let pose = if result.is_success() { world_from_target * result.target_from_source } else { last_pose };
                 (pose, status_of(view.index, &result))
             }

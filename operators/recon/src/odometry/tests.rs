@@ -189,12 +189,18 @@ impl RecordedFrame {
 }
 
 fn recorded_sequence(root: &std::path::Path) -> Vec<RecordedFrame> {
+    recorded_frames(root, usize::MAX)
+}
+
+/// The first `count` frames of a TUM-layout sequence.
+fn recorded_frames(root: &std::path::Path, count: usize) -> Vec<RecordedFrame> {
     use cellflow_camera::tum::{TumOptions, TumSequence};
     let sequence = TumSequence::open(root, &TumOptions::default()).expect("sequence opens");
     let intrinsics = cellflow_camera::intrinsics::read_intrinsics_json(&root.join("intrinsics.json")).unwrap();
     sequence
         .frames()
         .iter()
+        .take(count)
         .map(|f| {
             let images = TumSequence::read_images(f, None).expect("images decode");
             RecordedFrame {
@@ -284,4 +290,50 @@ fn both_directions_agree_on_simulated_cell_pairs() {
         eprintln!("cell pair {i}: newer->older {e1:?}, older->newer {e2:?}");
         assert!(e1.0 < 0.01 && e1.1 < 0.5 && e2.0 < 0.01 && e2.1 < 0.5, "pair {i}: {e1:?} {e2:?}");
     }
+}
+
+/// The pairs of graphs/data/cell_small (3.6° a frame, 160×120, noisy) that failed from the
+/// identity, newer → older. 15→16: Gauss–Newton slides off (fitness 0.18) while older → newer
+/// finds the motion, so the reverse estimate is kept. 88→89: both directions slide off from
+/// the identity; from the previous pair's motion (constant velocity) the newer → older one
+/// lands on it.
+#[test]
+fn the_failing_pairs_of_the_bundled_cell_are_tracked() {
+    let frames = recorded_frames(&repo_data("cell_small"), 90);
+    let options = OdometryOptions::default();
+    let older_from_newer = |i: usize| frames[i].world_from_camera.inverse() * frames[i + 1].world_from_camera;
+
+    let (older, newer) = (frames[15].odometry_frame(), frames[16].odometry_frame());
+    let rescued = estimate_motion(&newer, &older, &Isometry3::identity(), &options).unwrap();
+    let error = pose_error(&older_from_newer(15), &rescued.target_from_source);
+    eprintln!("15->16 from the identity: {error:?} {rescued:?}");
+    assert!(rescued.is_success() && error.0 < 0.002 && error.1 < 0.1, "{error:?} {rescued:?}");
+    assert!(
+        matches!(rescued.forward_failure, Some(OdometryFailure::TooFewCorrespondences { .. })),
+        "the forward estimate failed and the reverse one was kept: {rescued:?}"
+    );
+
+    let [previous, older, newer] = [87, 88, 89].map(|i| frames[i].odometry_frame());
+    let from_identity = estimate_motion(&newer, &older, &Isometry3::identity(), &options).unwrap();
+    assert!(!from_identity.is_success(), "88->89 no longer fails from the identity: {from_identity:?}");
+    let velocity = estimate_motion(&older, &previous, &Isometry3::identity(), &options).unwrap();
+    assert!(velocity.is_success(), "87->88: {velocity:?}");
+    let guesses = [velocity.target_from_source, Isometry3::identity()];
+    let tracked = estimate_motion_from_guesses(&newer, &older, &guesses, &options).unwrap();
+    let error = pose_error(&older_from_newer(88), &tracked.target_from_source);
+    eprintln!("88->89 from the previous motion: {error:?} {tracked:?}");
+    assert!(tracked.is_success() && error.0 < 0.002 && error.1 < 0.1, "{error:?} {tracked:?}");
+}
+
+#[test]
+fn a_frame_without_depth_fails_from_every_guess() {
+    let k = camera(160, 120);
+    let pose = sweep(2);
+    let good = frame(&render(k, &pose[0]));
+    let mut blank = render(k, &pose[1]);
+    blank.depth.iter_mut().for_each(|d| *d = 0);
+    let guesses = [pose[0].inverse() * pose[1], Isometry3::identity()];
+    let r = estimate_motion_from_guesses(&frame(&blank), &good, &guesses, &OdometryOptions::default()).unwrap();
+    assert!(matches!(r.failure, Some(OdometryFailure::NoDepth { frame: "source" })), "{r:?}");
+    assert_eq!(r.target_from_source, Isometry3::identity(), "a failure returns its (last) initial guess");
 }
