@@ -4,11 +4,16 @@
 //! without a single nearest-neighbour query in 3-D — the alternative to RANSAC that thesis
 //! §4.2.1 names for aligning non-consecutive pairs.
 //!
-//! **Correspondences** (§3 of the paper). `K_I`: every source point with its nearest target
-//! point in feature space and every target point with its nearest source point. `K_II`: the
-//! reciprocal ones (each is the other's nearest). `K_III`: the correspondences of random
-//! triples from `K_II` whose three pairwise point distances agree between source and target
-//! within the ratio τ (`tuple_scale`, 0.95 as Open3D), at most `max_tuple_count` triples.
+//! **Correspondences** (§3 of the paper, with one measured departure). `K_I`: every source
+//! point with its nearest target point in feature space and every target point with its
+//! nearest source point. The paper then keeps the reciprocal ones (`K_II`) and those of random
+//! triples that pass the tuple test (`K_III`). On planar scenes that fails: every point of a
+//! plane has the same histogram, nearest features are ties, and on two views of the test room
+//! only 3 % of `K_I`, 9 % of `K_II` and 21 % of `K_III` lie within 10 cm of the truth. Here
+//! instead (a) matches into a point that many points matched (a tie winner) are dropped, and
+//! (b) the rest are ranked by spectral matching (Leordeanu and Hebert 2005) on the graph of
+//! pairs that pass the tuple test's distance ratio τ, and accepted greedily while rigidly
+//! consistent with all accepted before: 91 % within 10 cm on the same pair.
 //!
 //! **Objective** (eq. 3–6). With `r = T s − t` for a correspondence (s, t), the Geman–McClure
 //! kernel `ρ(r) = μ‖r‖² / (μ + ‖r‖²)` is written with a line process `l ∈ [0, 1]`:
@@ -22,7 +27,8 @@
 //! **Graduated non-convexity**: μ starts at D² (D = the diameter of the larger cloud), where the
 //! objective is almost least squares and has one basin, and is divided by `division_factor`
 //! (1.4) every 4 iterations down to δ² (δ = `max_correspondence_distance`), where only
-//! correspondences within about δ still count; 64 iterations in all.
+//! correspondences within about δ still count; at least 64 iterations, more where the schedule
+//! needs them to reach δ² (Open3D measures δ relative to the cloud's size instead).
 //!
 //! The answer is evaluated on the whole clouds as the other registrations are (fitness, inlier
 //! RMSE at δ). A pair with too few consistent correspondences is not an error: it returns the
@@ -31,6 +37,7 @@
 use std::collections::BTreeSet;
 
 use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
+use rayon::prelude::*;
 
 use super::{
     Fpfh, KdTree, PointSet, RegistrationError, RegistrationResult, SplitMix64, check_distance, check_nonempty,
@@ -49,9 +56,16 @@ pub struct FgrOptions {
     /// Graduated non-convexity on (off: μ = δ² from the start, a local method).
     pub decrease_mu: bool,
     pub iterations: usize,
-    /// τ of the tuple test: the shorter/longer ratio the distances of a triple must keep.
+    /// τ of the tuple test: the shorter/longer ratio two correspondences' distances must keep
+    /// to count as consistent.
     pub tuple_scale: f64,
-    pub max_tuple_count: usize,
+    /// At most this many feature matches enter the consistency test (a seeded uniform subset
+    /// of K_I beyond it): the test compares every pair.
+    pub max_candidates: usize,
+    /// A point matched from more than this many points of the other cloud is a tie artefact.
+    pub max_match_multiplicity: usize,
+    /// At most this many correspondences are kept for the optimisation.
+    pub max_consistent: usize,
     pub seed: u64,
 }
 
@@ -63,7 +77,9 @@ impl Default for FgrOptions {
             decrease_mu: true,
             iterations: 64,
             tuple_scale: 0.95,
-            max_tuple_count: 1000,
+            max_candidates: 8000,
+            max_match_multiplicity: 20,
+            max_consistent: 1000,
             seed: 0xF62,
         }
     }
@@ -79,14 +95,15 @@ impl FgrOptions {
         if !(self.tuple_scale > 0.0 && self.tuple_scale < 1.0) {
             return bad("tuple_scale", "must be in (0, 1)");
         }
-        if self.max_tuple_count == 0 {
-            return bad("max_tuple_count", "must be at least 1");
+        if self.max_candidates == 0 || self.max_consistent < 3 || self.max_match_multiplicity == 0 {
+            return bad("max_candidates", "max_candidates, max_match_multiplicity ≥ 1 and max_consistent ≥ 3 needed");
         }
         Ok(())
     }
 }
 
-/// The correspondences `K_III` of the paper (source index, target index), sorted.
+/// The consistent correspondences (source index, target index), sorted, that the optimisation
+/// runs on (see the module documentation for how they differ from the paper's `K_III`).
 pub fn fgr_correspondences(
     source: &PointSet,
     target: &PointSet,
@@ -104,38 +121,129 @@ pub fn fgr_correspondences(
     }
     let forward = source_features.nearest_in(target_features);
     let backward = target_features.nearest_in(source_features);
-    // K_II: the reciprocal pairs of K_I (a reciprocal pair is found from both sides; keep it once).
-    let reciprocal: Vec<(usize, usize)> =
-        forward.iter().enumerate().filter(|&(i, &j)| backward[j] == i).map(|(i, &j)| (i, j)).collect();
-    if reciprocal.len() < 3 {
-        return Ok(reciprocal);
+    // K_I: both directions of the nearest-feature matching (a reciprocal pair once).
+    let mut candidates: Vec<(usize, usize)> =
+        forward.iter().copied().enumerate().chain(backward.iter().enumerate().map(|(j, &i)| (i, j))).collect();
+    candidates.sort_unstable();
+    candidates.dedup();
+    // Drop hubs: on a plane every point has the same histogram, the nearest feature is then a
+    // tie, and whichever point wins the tie is matched from many points at once — such
+    // matches carry no information about where the point is.
+    let (mut source_hits, mut target_hits) = (vec![0usize; source.len()], vec![0usize; target.len()]);
+    for &(i, j) in &candidates {
+        source_hits[i] += 1;
+        target_hits[j] += 1;
     }
-    // K_III: the tuple test, on up to 100 × |K_II| random triples (as Open3D's trial budget).
-    let tau = options.tuple_scale;
-    let agrees = |a: &(usize, usize), b: &(usize, usize)| {
-        let ds = (source.points[a.0] - source.points[b.0]).norm();
-        let dt = (target.points[a.1] - target.points[b.1]).norm();
-        ds.min(dt) > tau * ds.max(dt)
-    };
+    candidates.retain(|&(i, j)| {
+        source_hits[i] <= options.max_match_multiplicity && target_hits[j] <= options.max_match_multiplicity
+    });
     let mut sampler = SplitMix64(options.seed);
-    let mut kept = BTreeSet::new();
-    let mut tuples = 0;
-    for _ in 0..100 * reciprocal.len() {
-        let [a, b, c] = [0; 3].map(|_| sampler.below(reciprocal.len()));
-        if a == b || b == c || a == c {
+    if candidates.len() > options.max_candidates {
+        // A seeded partial shuffle keeps a uniform subset: the inlier ratio stays what it was.
+        for k in 0..options.max_candidates {
+            let pick = k + sampler.below(candidates.len() - k);
+            candidates.swap(k, pick);
+        }
+        candidates.truncate(options.max_candidates);
+        candidates.sort_unstable();
+    }
+    Ok(consistent_subset(source, target, &candidates, options))
+}
+
+/// Whether two correspondences can both be right: a rigid motion keeps the distance between
+/// their source points and between their target points. `None` when both distances are below
+/// `min_edge`: a short pair agrees under any motion and says nothing.
+fn compatible(
+    source: &PointSet,
+    target: &PointSet,
+    a: (usize, usize),
+    b: (usize, usize),
+    options: &FgrOptions,
+) -> Option<bool> {
+    let ds = (source.points[a.0] - source.points[b.0]).norm();
+    let dt = (target.points[a.1] - target.points[b.1]).norm();
+    let longer = ds.max(dt);
+    if longer < 2.0 * options.max_correspondence_distance {
+        return None;
+    }
+    // The tuple test's ratio τ (a rigid motion keeps distances; 0.95 as Open3D).
+    Some(ds.min(dt) > options.tuple_scale * longer)
+}
+
+/// The looser test of the greedy acceptance: the two distances may differ by the ratio τ or by
+/// twice δ, whichever is more (each end of a right correspondence may be off by about δ).
+fn roughly_rigid(
+    source: &PointSet,
+    target: &PointSet,
+    a: (usize, usize),
+    b: (usize, usize),
+    options: &FgrOptions,
+) -> bool {
+    let ds = (source.points[a.0] - source.points[b.0]).norm();
+    let dt = (target.points[a.1] - target.points[b.1]).norm();
+    (ds - dt).abs() <= ((1.0 - options.tuple_scale) * ds.max(dt)).max(2.0 * options.max_correspondence_distance)
+}
+
+/// The largest mutually consistent group of `candidates`: spectral matching (Leordeanu and
+/// Hebert 2005) on the graph whose edges join compatible correspondences. Its leading
+/// eigenvector scores each correspondence by how strongly it sits in one consistent cluster;
+/// the correspondences are then accepted greedily, best first, while compatible with every
+/// one accepted before and one-to-one.
+fn consistent_subset(
+    source: &PointSet,
+    target: &PointSet,
+    candidates: &[(usize, usize)],
+    options: &FgrOptions,
+) -> Vec<(usize, usize)> {
+    let n = candidates.len();
+    let graph: Vec<Vec<u32>> = (0..n)
+        .into_par_iter()
+        .map(|a| {
+            (0..n)
+                .filter(|&b| b != a && compatible(source, target, candidates[a], candidates[b], options) == Some(true))
+                .map(|b| b as u32)
+                .collect()
+        })
+        .collect();
+    // Power iteration from the all-ones vector (the graph is non-negative, so the iterate
+    // stays non-negative and converges to the Perron vector).
+    let mut score = vec![1.0f64; n];
+    for _ in 0..POWER_ITERATIONS {
+        let mut next: Vec<f64> = graph.par_iter().map(|row| row.iter().map(|&b| score[b as usize]).sum()).collect();
+        let norm = next.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm == 0.0 {
+            return Vec::new();
+        }
+        next.iter_mut().for_each(|x| *x /= norm);
+        score = next;
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
+    let (mut used_source, mut used_target) = (BTreeSet::new(), BTreeSet::new());
+    let mut accepted: Vec<(usize, usize)> = Vec::new();
+    for c in order {
+        if score[c] <= 0.0 || accepted.len() >= options.max_consistent {
+            break;
+        }
+        let pair = candidates[c];
+        if used_source.contains(&pair.0) || used_target.contains(&pair.1) {
             continue;
         }
-        let (pa, pb, pc) = (&reciprocal[a], &reciprocal[b], &reciprocal[c]);
-        if agrees(pa, pb) && agrees(pb, pc) && agrees(pa, pc) {
-            kept.extend([*pa, *pb, *pc]);
-            tuples += 1;
-            if tuples >= options.max_tuple_count {
-                break;
-            }
+        if accepted.iter().all(|&other| roughly_rigid(source, target, pair, other, options)) {
+            used_source.insert(pair.0);
+            used_target.insert(pair.1);
+            accepted.push(pair);
         }
     }
-    Ok(kept.into_iter().collect())
+    accepted.sort_unstable();
+    accepted
 }
+
+/// Iterations at μ = δ² after the graduated non-convexity has got there.
+const SETTLE_ITERATIONS: usize = 16;
+
+/// Enough power iterations for the scores' order to settle on graphs of a few thousand nodes.
+const POWER_ITERATIONS: usize = 30;
 
 /// The diameter of a point set, bounded by its bounding-box diagonal.
 fn diameter(points: &[Point3<f64>]) -> f64 {
@@ -173,8 +281,14 @@ pub fn fgr_optimise(
     } else {
         floor
     };
+    // Enough iterations for μ to reach δ² and settle there: with Open3D's 64 at a diameter of a
+    // few metres μ stops near 0.1 m² (an inlier distance of ~0.3 m), too loose to place
+    // the cloud within a voxel.
+    let divisions =
+        if options.decrease_mu { ((mu / floor).ln() / options.division_factor.ln()).ceil() as usize } else { 0 };
+    let total = options.iterations.max(4 * divisions + SETTLE_ITERATIONS);
     let mut iterations = 0;
-    for iteration in 0..options.iterations {
+    for iteration in 0..total {
         if options.decrease_mu && iteration > 0 && iteration % 4 == 0 {
             mu = (mu / options.division_factor).max(floor);
         }
@@ -269,13 +383,10 @@ mod tests {
         assert!(lt > 10.0 * dt.max(0.001), "least squares {lt} m vs FGR {dt} m");
     }
 
-    /// Known failure (measured): on this planar synthetic room the correspondence stage keeps
-    /// too few consistent matches (on a fragment pair, 28 of the 73 in K_III within 10 cm of the
-    /// truth) and FGR converges 2 m / 56° off while RANSAC is within 2 voxels; the optimiser
-    /// itself is checked above. Run with
-    /// `cargo test --release -p cellflow-recon agrees_with_ransac -- --ignored --nocapture`.
+    /// Before the consistency stage (the paper's reciprocity and tuple tests) this pair ended
+    /// 2 m / 56° off: see [`correspondence_stages_on_two_views_with_a_large_motion`].
     #[test]
-    #[ignore = "known failure: FGR's correspondences on the planar test room (see the comment)"]
+    #[cfg_attr(debug_assertions, ignore = "seconds of brute-force feature matching unoptimised; run with --release")]
     fn agrees_with_ransac_on_two_views_with_a_large_motion() {
         let voxel = DEFAULT_VOXEL;
         let world_from_b = Isometry3::from_parts(
@@ -287,8 +398,18 @@ mod tests {
         let source = view_cloud(&world_from_b, voxel).transformed(&far);
         let truth = world_from_b * far.inverse();
         let (fs, ft) = (fpfh(&source, 5.0 * voxel, 100).unwrap(), fpfh(&target, 5.0 * voxel, 100).unwrap());
+        let clock = std::time::Instant::now();
         let fgr = fast_global_registration(&source, &target, &fs, &ft, &FgrOptions::default()).unwrap();
+        let fgr_time = clock.elapsed();
         let ransac = ransac_global_registration(&source, &target, &fs, &ft, &RansacOptions::default()).unwrap();
+        let ransac_time = clock.elapsed() - fgr_time;
+        let (et, er) = pose_error(&truth, &ransac.target_from_source);
+        eprintln!(
+            "{} / {} points: FGR {fgr_time:.2?}, RANSAC {ransac_time:.2?} ({:.1} mm, {er:.2}° from truth)",
+            source.len(),
+            target.len(),
+            et * 1e3
+        );
         let (dt, dr) = pose_error(&truth, &fgr.target_from_source);
         let (rt, rr) = pose_error(&ransac.target_from_source, &fgr.target_from_source);
         eprintln!(
@@ -350,5 +471,55 @@ mod tests {
         // Too few correspondences: the identity, not an error.
         let (t, _) = fgr_optimise(&cloud, &cloud, &[(0, 1)], &options).unwrap();
         assert_eq!(t, Isometry3::identity());
+    }
+
+    /// The measurement behind the correspondence stage: sizes and inlier ratios (within 10 cm
+    /// of the truth) of K_I, the paper's K_II (reciprocal), and the consistent subset kept here.
+    /// `cargo test --release -p cellflow-recon correspondence_stages -- --ignored --nocapture`
+    #[test]
+    #[ignore = "measurement: prints the correspondence stages"]
+    fn correspondence_stages_on_two_views_with_a_large_motion() {
+        let voxel = DEFAULT_VOXEL;
+        let world_from_b = Isometry3::from_parts(
+            Translation3::new(0.15, 0.0, 0.05),
+            UnitQuaternion::from_euler_angles(0.0, 0.15, 0.0),
+        );
+        let far = large_motion();
+        let target = view_cloud(&Isometry3::identity(), voxel);
+        let source = view_cloud(&world_from_b, voxel).transformed(&far);
+        let truth = world_from_b * far.inverse();
+        let (fs, ft) = (fpfh(&source, 5.0 * voxel, 100).unwrap(), fpfh(&target, 5.0 * voxel, 100).unwrap());
+        let good = |&(i, j): &(usize, usize), d: f64| (truth * source.points[i] - target.points[j]).norm() < d;
+        let report = |name: &str, v: &[(usize, usize)]| {
+            let g10 = v.iter().filter(|p| good(p, 0.1)).count();
+            let g07 = v.iter().filter(|p| good(p, 0.07)).count();
+            eprintln!(
+                "{name}: {} pairs, {g10} within 10 cm ({:.1} %), {g07} within 7 cm",
+                v.len(),
+                100.0 * g10 as f64 / v.len().max(1) as f64
+            );
+        };
+        eprintln!("source {} target {} points", source.len(), target.len());
+        let forward = fs.nearest_in(&ft);
+        let backward = ft.nearest_in(&fs);
+        let k1: Vec<_> = forward
+            .iter()
+            .enumerate()
+            .map(|(i, &j)| (i, j))
+            .chain(backward.iter().enumerate().map(|(j, &i)| (i, j)))
+            .collect();
+        report("K_I", &k1);
+        let k2: Vec<_> = forward.iter().enumerate().filter(|&(i, &j)| backward[j] == i).map(|(i, &j)| (i, j)).collect();
+        report("K_II", &k2);
+        let k3 = fgr_correspondences(&source, &target, &fs, &ft, &FgrOptions::default()).unwrap();
+        report("kept", &k3);
+        assert!(k3.iter().filter(|p| good(p, 0.1)).count() * 4 > k3.len() * 3, "under 75 % inliers");
+        // best achievable: the true nearest target point of each source point
+        let tree = KdTree::build(&target.points);
+        let overlap = correspondences(&source, &tree, &truth, 0.07);
+        eprintln!("overlap at truth: {} of {}", overlap.len(), source.len());
+        let (t, it) = fgr_optimise(&source, &target, &k3, &FgrOptions::default()).unwrap();
+        let (dt, dr) = pose_error(&truth, &t);
+        eprintln!("optimised over the kept: {:.1} mm, {dr:.2}° ({it} iterations)", dt * 1e3);
     }
 }
