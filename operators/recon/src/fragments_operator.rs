@@ -29,7 +29,7 @@ use crate::fragment_registration::{
     FragmentCloud, FragmentRegistrationOptions, GlobalRegistration, Stage, register_fragments,
 };
 use crate::fragments::{FRAGMENT_FRAMES, FragmentOptions, build_fragment};
-use crate::odometry::{OdometryFrame, estimate_motion};
+use crate::odometry::{OdometryFrame, estimate_motion_from_guesses};
 
 pub struct FragmentsOperator {
     options: FragmentOptions,
@@ -38,8 +38,9 @@ pub struct FragmentsOperator {
     init_from_ground_truth: bool,
     node: String,
     buffer: Vec<MessageBuf>,
-    /// The last frame of the previous fragment and its pose (world or fragment frame).
-    last: Option<(OdometryFrame, Isometry3<f64>)>,
+    /// The last frame of the previous fragment, its pose (world or fragment frame) and the
+    /// motion of its last odometry pair (the constant-velocity guess for the next one).
+    last: Option<(OdometryFrame, Isometry3<f64>, Isometry3<f64>)>,
     fragments: usize,
     frames_seen: u64,
     /// Stage 2: the fragments built so far, waiting for the end of the input.
@@ -234,8 +235,10 @@ impl FragmentsOperator {
         // The odometry from the previous fragment's last frame to this one's first.
         let first = OdometryFrame::new(&observations[0], &self.options.odometry).map_err(|e| fail(&e))?;
         let from_previous = match &self.last {
-            Some((previous, _)) => {
-                let r = estimate_motion(&first, previous, &Isometry3::identity(), &self.options.odometry)
+            Some((previous, _, last_motion)) => {
+                // As inside a fragment: the previous pair's motion first, then the identity.
+                let guesses = [*last_motion, Isometry3::identity()];
+                let r = estimate_motion_from_guesses(&first, previous, &guesses, &self.options.odometry)
                     .map_err(|e| fail(&e))?;
                 if let Some(reason) = &r.failure {
                     out.log(
@@ -253,7 +256,7 @@ impl FragmentsOperator {
         };
         // Chaining places the fragment in the world; stage 2 builds it in its own frame.
         let start = match (&self.registration, &self.last, &from_previous) {
-            (None, Some((_, pose)), Some((_, motion))) => pose * motion,
+            (None, Some((_, pose, _)), Some((_, motion))) => pose * motion,
             (None, _, _) => self.world_from_first.unwrap_or_else(Isometry3::identity),
             (Some(_), _, _) => Isometry3::identity(),
         };
@@ -276,10 +279,16 @@ impl FragmentsOperator {
                 fragment.report.pruned,
             ),
         );
-        let last_pose = *fragment.world_from_camera.last().expect("non-empty fragment");
+        let poses = &fragment.world_from_camera;
+        let last_pose = *poses.last().expect("non-empty fragment");
+        // target_from_source of the last pair (source = the newer frame), as odometry reports it.
+        let last_motion = match poses.len() {
+            n if n >= 2 => poses[n - 2].inverse() * poses[n - 1],
+            _ => Isometry3::identity(),
+        };
         let last = OdometryFrame::new(observations.last().expect("non-empty"), &self.options.odometry)
             .map_err(|e| fail(&e))?;
-        self.last = Some((last, last_pose));
+        self.last = Some((last, last_pose, last_motion));
         self.fragments += 1;
         match &self.registration {
             None => {
