@@ -827,16 +827,14 @@ def table(results: list[dict], meta: dict) -> str:
     rows.append(("seen GT within 1 cm (%)", surf("recall_1cm", 100, 1)))
     rows.append(("Chamfer, mesh placed by Horn fit of positions only (mm)", surf("chamfer_horn_m")))
     rows.append(("Chamfer, mesh placed by ICP onto GT (mm)", surf("chamfer_icp_m")))
-    rows.append(("  ICP moved the mesh by (mm / deg)",
-                 [f"{fmt(r.get('surface', {}).get('icp_moved_mm'), 1, 1)} / "
-                  f"{fmt(r.get('surface', {}).get('icp_moved_deg'), 1, 2)}" for r in results]))
+    pair = lambda first, second: [f"{a} / {b}" for a, b in zip(first, second)]  # noqa: E731
+    rows.append(("  ICP moved the mesh by (mm / deg)", pair(surf("icp_moved_mm", 1, 1), surf("icp_moved_deg", 1, 2))))
     rows.append(("ATE RMSE, pose alignment (mm)", traj("ate_pose_m")))
     rows.append(("rotation error RMSE, pose alignment (deg)", traj("rotation_rmse_deg", 1, 3)))
     rows.append(("ATE RMSE, Horn fit of positions (mm)", traj("ate_horn_m")))
     rows.append(("ATE RMSE, first pose (mm)", traj("ate_first_m")))
     rows.append(("RPE per frame: translation (mm) / rotation (deg)",
-                 [f"{fmt(r.get('ate', {}).get('rpe_translation_m'), 1e3, 2)} / "
-                  f"{fmt(r.get('ate', {}).get('rpe_rotation_deg'), 1, 4)}" for r in results]))
+                 pair(traj("rpe_translation_m"), traj("rpe_rotation_deg", 1, 4))))
     for key, _, label in OPEN3D_STAGES:
         rows.append((f"time: {label} (s)", [fmt(r["stages"].get(key), 1, 1) if r["system"] == "open3d" else ""
                                             for r in results]))

@@ -383,11 +383,9 @@ mod tests {
         assert!(lt > 10.0 * dt.max(0.001), "least squares {lt} m vs FGR {dt} m");
     }
 
-    /// Before the consistency stage (the paper's reciprocity and tuple tests) this pair ended
-    /// 2 m / 56° off: see [`correspondence_stages_on_two_views_with_a_large_motion`].
-    #[test]
-    #[cfg_attr(debug_assertions, ignore = "seconds of brute-force feature matching unoptimised; run with --release")]
-    fn agrees_with_ransac_on_two_views_with_a_large_motion() {
+    /// Two views of the test room 15 cm / 8.6° apart at the registration voxel, the source
+    /// thrown by [`large_motion`]: (source, target, target_from_source truth, their features).
+    fn two_views_with_a_large_motion() -> (PointSet, PointSet, Isometry3<f64>, Fpfh, Fpfh) {
         let voxel = DEFAULT_VOXEL;
         let world_from_b = Isometry3::from_parts(
             Translation3::new(0.15, 0.0, 0.05),
@@ -398,6 +396,16 @@ mod tests {
         let source = view_cloud(&world_from_b, voxel).transformed(&far);
         let truth = world_from_b * far.inverse();
         let (fs, ft) = (fpfh(&source, 5.0 * voxel, 100).unwrap(), fpfh(&target, 5.0 * voxel, 100).unwrap());
+        (source, target, truth, fs, ft)
+    }
+
+    /// Before the consistency stage (the paper's reciprocity and tuple tests) this pair ended
+    /// 2 m / 56° off: see [`correspondence_stages_on_two_views_with_a_large_motion`].
+    #[test]
+    #[cfg_attr(debug_assertions, ignore = "seconds of brute-force feature matching unoptimised; run with --release")]
+    fn agrees_with_ransac_on_two_views_with_a_large_motion() {
+        let voxel = DEFAULT_VOXEL;
+        let (source, target, truth, fs, ft) = two_views_with_a_large_motion();
         let clock = std::time::Instant::now();
         let fgr = fast_global_registration(&source, &target, &fs, &ft, &FgrOptions::default()).unwrap();
         let fgr_time = clock.elapsed();
@@ -479,16 +487,7 @@ mod tests {
     #[test]
     #[ignore = "measurement: prints the correspondence stages"]
     fn correspondence_stages_on_two_views_with_a_large_motion() {
-        let voxel = DEFAULT_VOXEL;
-        let world_from_b = Isometry3::from_parts(
-            Translation3::new(0.15, 0.0, 0.05),
-            UnitQuaternion::from_euler_angles(0.0, 0.15, 0.0),
-        );
-        let far = large_motion();
-        let target = view_cloud(&Isometry3::identity(), voxel);
-        let source = view_cloud(&world_from_b, voxel).transformed(&far);
-        let truth = world_from_b * far.inverse();
-        let (fs, ft) = (fpfh(&source, 5.0 * voxel, 100).unwrap(), fpfh(&target, 5.0 * voxel, 100).unwrap());
+        let (source, target, truth, fs, ft) = two_views_with_a_large_motion();
         let good = |&(i, j): &(usize, usize), d: f64| (truth * source.points[i] - target.points[j]).norm() < d;
         let report = |name: &str, v: &[(usize, usize)]| {
             let g10 = v.iter().filter(|p| good(p, 0.1)).count();
