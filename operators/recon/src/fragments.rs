@@ -3,7 +3,7 @@
 //!
 //! 1. **Odometry edges** between consecutive frames (estimated newer → older, then inverted,
 //!    from the previous pair's motion — constant velocity — then from the identity)
-//!    ([`crate::odometry::estimate_motion_from_guesses`]),
+//!    ([`crate::odometry::track_motion`]),
 //!    weighted by the information matrix of their point clouds at the registration voxel. A
 //!    failed odometry becomes an identity edge of negligible information, so the graph stays
 //!    connected and the loop closures decide.
@@ -17,7 +17,7 @@
 
 use nalgebra::{Isometry3, Matrix6, Point3};
 
-use crate::odometry::{OdometryError, OdometryFrame, OdometryOptions, estimate_motion_from_guesses};
+use crate::odometry::{OdometryError, OdometryFrame, OdometryOptions, track_motion};
 use crate::pose_graph::{PoseGraph, PoseGraphEdge, PoseGraphError, PoseGraphOptions, PoseGraphReport};
 use crate::registration::{
     ColouredIcpOptions, PointSet, RansacOptions, RegistrationError, coloured_icp, fpfh, information_matrix,
@@ -149,8 +149,7 @@ pub fn build_fragment(
     for i in 0..frames.len() - 1 {
         let newer = prepare(i + 1)?;
         // The newer frame is the source, as in `recon/odometry` (the direction its tests cover).
-        let guesses: Vec<Isometry3<f64>> = velocity.into_iter().chain([Isometry3::identity()]).collect();
-        let result = estimate_motion_from_guesses(&newer.odometry, &older.odometry, &guesses, o)
+        let result = track_motion(&newer.odometry, &older.odometry, velocity.as_ref(), o)
             .map_err(|source| FragmentError::Odometry { frame: i + 1, source })?;
         let (motion, info) = if result.is_success() && older.has_points && newer.has_points {
             velocity = Some(result.target_from_source);

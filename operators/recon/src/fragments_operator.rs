@@ -29,7 +29,7 @@ use crate::fragment_registration::{
     FragmentCloud, FragmentRegistrationOptions, GlobalRegistration, Stage, register_fragments,
 };
 use crate::fragments::{FRAGMENT_FRAMES, FragmentOptions, build_fragment};
-use crate::odometry::{OdometryFrame, estimate_motion_from_guesses};
+use crate::odometry::{OdometryFrame, track_motion};
 
 pub struct FragmentsOperator {
     options: FragmentOptions,
@@ -39,8 +39,9 @@ pub struct FragmentsOperator {
     node: String,
     buffer: Vec<MessageBuf>,
     /// The last frame of the previous fragment, its pose (world or fragment frame) and the
-    /// motion of its last odometry pair (the constant-velocity guess for the next one).
-    last: Option<(OdometryFrame, Isometry3<f64>, Isometry3<f64>)>,
+    /// motion of its last odometry pair (the constant-velocity guess for the next one; None for
+    /// a one-frame fragment).
+    last: Option<(OdometryFrame, Isometry3<f64>, Option<Isometry3<f64>>)>,
     fragments: usize,
     frames_seen: u64,
     /// Stage 2: the fragments built so far, waiting for the end of the input.
@@ -237,8 +238,7 @@ impl FragmentsOperator {
         let from_previous = match &self.last {
             Some((previous, _, last_motion)) => {
                 // As inside a fragment: the previous pair's motion first, then the identity.
-                let guesses = [*last_motion, Isometry3::identity()];
-                let r = estimate_motion_from_guesses(&first, previous, &guesses, &self.options.odometry)
+                let r = track_motion(&first, previous, last_motion.as_ref(), &self.options.odometry)
                     .map_err(|e| fail(&e))?;
                 if let Some(reason) = &r.failure {
                     out.log(
@@ -283,8 +283,8 @@ impl FragmentsOperator {
         let last_pose = *poses.last().expect("non-empty fragment");
         // target_from_source of the last pair (source = the newer frame), as odometry reports it.
         let last_motion = match poses.len() {
-            n if n >= 2 => poses[n - 2].inverse() * poses[n - 1],
-            _ => Isometry3::identity(),
+            n if n >= 2 => Some(poses[n - 2].inverse() * poses[n - 1]),
+            _ => None,
         };
         let last = OdometryFrame::new(observations.last().expect("non-empty"), &self.options.odometry)
             .map_err(|e| fail(&e))?;

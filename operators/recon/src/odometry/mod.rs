@@ -331,6 +331,22 @@ pub fn estimate_motion_from_guesses(
     Ok(OdometryResult { iterations, ..result })
 }
 
+/// The odometry of one pair of a sequence: from `velocity` (the previous pair's
+/// `target_from_source`, constant velocity) when there is one, then from the identity
+/// ([`estimate_motion_from_guesses`]); from the identity alone when there is none (the first
+/// pair, or after a failure).
+pub fn track_motion(
+    source: &OdometryFrame,
+    target: &OdometryFrame,
+    velocity: Option<&Isometry3<f64>>,
+    options: &OdometryOptions,
+) -> Result<OdometryResult, OdometryError> {
+    match velocity {
+        Some(v) => estimate_motion_from_guesses(source, target, &[*v, Isometry3::identity()], options),
+        None => estimate_motion(source, target, &Isometry3::identity(), options),
+    }
+}
+
 /// One Gauss–Newton estimate of `target_from_source`, coarse to fine.
 fn estimate_one_way(
     source: &OdometryFrame,

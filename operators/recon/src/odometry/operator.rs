@@ -1,8 +1,8 @@
 //! `recon/odometry`: frame-to-frame RGB-D odometry as an operator.
 //!
 //! Each `cellflow/RgbdFrame` is aligned to the previous usable one
-//! ([`estimate_motion_from_guesses`] with the previous frame as target, the last estimated motion
-//! — constant velocity — and then the identity as initial guesses) and sent on:
+//! ([`track_motion`] with the previous frame as target: from the last estimated motion —
+//! constant velocity — and then from the identity) and sent on:
 //!
 //! - `frame`: the same frame with `world_from_camera` set to the estimate. The message format
 //!   has no in-place pose update, so the pixels are copied once into the new message (about
@@ -25,7 +25,7 @@ use cellflow_api::{
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use super::{OdometryFrame, OdometryOptions, OdometryResult, estimate_motion_from_guesses};
+use super::{OdometryFrame, OdometryOptions, OdometryResult, track_motion};
 use crate::Observation;
 
 /// Schema names of this module's structured messages.
@@ -168,8 +168,7 @@ impl Operator for OdometryOperator {
 
         let (pose, status) = match (&self.previous, self.last_pose) {
             (Some((target, world_from_target)), Some(last_pose)) => {
-                let guesses: Vec<Isometry3<f64>> = self.velocity.into_iter().chain([Isometry3::identity()]).collect();
-                let result = estimate_motion_from_guesses(&current, target, &guesses, &self.options)
+                let result = track_motion(&current, target, self.velocity.as_ref(), &self.options)
                     .map_err(|e| OperatorError::BadInput(format!("frame {} ({}): {e}", view.index, view.frame_id)))?;
                 self.velocity = result.is_success().then_some(result.target_from_source);
                 let pose = if result.is_success() { world_from_target * result.target_from_source } else { last_pose };

@@ -95,8 +95,14 @@ impl FgrOptions {
         if !(self.tuple_scale > 0.0 && self.tuple_scale < 1.0) {
             return bad("tuple_scale", "must be in (0, 1)");
         }
-        if self.max_candidates == 0 || self.max_consistent < 3 || self.max_match_multiplicity == 0 {
-            return bad("max_candidates", "max_candidates, max_match_multiplicity ≥ 1 and max_consistent ≥ 3 needed");
+        if self.max_candidates == 0 {
+            return bad("max_candidates", "must be at least 1");
+        }
+        if self.max_match_multiplicity == 0 {
+            return bad("max_match_multiplicity", "must be at least 1");
+        }
+        if self.max_consistent < 3 {
+            return bad("max_consistent", "must be at least 3 (a rigid motion needs three correspondences)");
         }
         Ok(())
     }
@@ -150,6 +156,11 @@ pub fn fgr_correspondences(
     Ok(consistent_subset(source, target, &candidates, options))
 }
 
+/// The distance between the source points of two correspondences, and between their target points.
+fn pair_distances(source: &PointSet, target: &PointSet, a: (usize, usize), b: (usize, usize)) -> (f64, f64) {
+    ((source.points[a.0] - source.points[b.0]).norm(), (target.points[a.1] - target.points[b.1]).norm())
+}
+
 /// Whether two correspondences can both be right: a rigid motion keeps the distance between
 /// their source points and between their target points. `None` when both distances are below
 /// `min_edge`: a short pair agrees under any motion and says nothing.
@@ -160,8 +171,7 @@ fn compatible(
     b: (usize, usize),
     options: &FgrOptions,
 ) -> Option<bool> {
-    let ds = (source.points[a.0] - source.points[b.0]).norm();
-    let dt = (target.points[a.1] - target.points[b.1]).norm();
+    let (ds, dt) = pair_distances(source, target, a, b);
     let longer = ds.max(dt);
     if longer < 2.0 * options.max_correspondence_distance {
         return None;
@@ -179,8 +189,7 @@ fn roughly_rigid(
     b: (usize, usize),
     options: &FgrOptions,
 ) -> bool {
-    let ds = (source.points[a.0] - source.points[b.0]).norm();
-    let dt = (target.points[a.1] - target.points[b.1]).norm();
+    let (ds, dt) = pair_distances(source, target, a, b);
     (ds - dt).abs() <= ((1.0 - options.tuple_scale) * ds.max(dt)).max(2.0 * options.max_correspondence_distance)
 }
 
