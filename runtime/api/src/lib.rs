@@ -27,4 +27,7 @@ pub use operator::{DynOperator, Emitter, InitContext, Input, LogLevel, Operator,
 pub use output_buffer::{LentMemory, OutputBuffer, OutputMemory};
 pub use params::{ParamValue, Params};
 pub use registry::{OperatorEntry, Registry};
-pub use spec::{OperatorKind, OperatorSpec, ParamSpec, ParamType, PortSpec, PortType, QueuePolicy};
+pub use spec::{
+    ListLen, OperatorKind, OperatorSpec, ParamSpec, ParamType, PortSpec, PortType, PoseConvention,
+    QUATERNION_NORM_TOLERANCE, QueuePolicy,
+};

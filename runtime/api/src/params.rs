@@ -13,6 +13,8 @@ pub enum ParamValue {
     Int(i64),
     Float(f64),
     String(String),
+    /// A YAML sequence: the list parameter types ([`crate::ParamType::FloatList`], ...).
+    List(Vec<ParamValue>),
 }
 
 impl ParamValue {
@@ -30,6 +32,7 @@ impl ParamValue {
             ParamValue::Int(_) => "an integer",
             ParamValue::Float(_) => "a number",
             ParamValue::String(_) => "a string",
+            ParamValue::List(_) => "a list",
         }
     }
 }
@@ -41,6 +44,16 @@ impl std::fmt::Display for ParamValue {
             ParamValue::Int(v) => write!(f, "{v}"),
             ParamValue::Float(v) => write!(f, "{v}"),
             ParamValue::String(v) => write!(f, "{v:?}"),
+            ParamValue::List(items) => {
+                write!(f, "[")?;
+                for (i, item) in items.iter().enumerate() {
+                    if i > 0 {
+                        write!(f, ", ")?;
+                    }
+                    write!(f, "{item}")?;
+                }
+                write!(f, "]")
+            }
         }
     }
 }
@@ -63,6 +76,41 @@ impl From<f64> for ParamValue {
 impl From<&str> for ParamValue {
     fn from(v: &str) -> Self {
         ParamValue::String(v.to_string())
+    }
+}
+impl From<&[f64]> for ParamValue {
+    fn from(v: &[f64]) -> Self {
+        ParamValue::List(v.iter().map(|x| ParamValue::Float(*x)).collect())
+    }
+}
+impl<const N: usize> From<[f64; N]> for ParamValue {
+    fn from(v: [f64; N]) -> Self {
+        ParamValue::from(&v[..])
+    }
+}
+impl From<Vec<f64>> for ParamValue {
+    fn from(v: Vec<f64>) -> Self {
+        ParamValue::from(&v[..])
+    }
+}
+impl From<&[&str]> for ParamValue {
+    fn from(v: &[&str]) -> Self {
+        ParamValue::List(v.iter().map(|s| ParamValue::from(*s)).collect())
+    }
+}
+impl<const N: usize> From<[&str; N]> for ParamValue {
+    fn from(v: [&str; N]) -> Self {
+        ParamValue::from(&v[..])
+    }
+}
+impl From<Vec<Vec<f64>>> for ParamValue {
+    fn from(rows: Vec<Vec<f64>>) -> Self {
+        ParamValue::List(rows.iter().map(|r| ParamValue::from(&r[..])).collect())
+    }
+}
+impl From<Vec<ParamValue>> for ParamValue {
+    fn from(items: Vec<ParamValue>) -> Self {
+        ParamValue::List(items)
     }
 }
 
@@ -154,5 +202,89 @@ impl Params {
     /// An optional path: absent or empty both mean "not set".
     pub fn opt_path(&self, name: &str) -> Option<PathBuf> {
         self.opt_str(name).map(PathBuf::from)
+    }
+
+    fn list(&self, name: &str) -> Result<&[ParamValue], ParamError> {
+        match self.require(name)? {
+            ParamValue::List(items) => Ok(items),
+            other => Err(Params::wrong(name, "a list", other)),
+        }
+    }
+
+    fn numbers_of(name: &str, items: &[ParamValue]) -> Result<Vec<f64>, ParamError> {
+        items
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                v.as_f64().ok_or_else(|| ParamError::Invalid {
+                    name: name.to_string(),
+                    reason: format!("element {i} is {}, not a number", v.type_name()),
+                })
+            })
+            .collect()
+    }
+
+    /// A list of numbers ([`crate::ParamType::FloatList`] or [`crate::ParamType::Pose`]).
+    pub fn f64_list(&self, name: &str) -> Result<Vec<f64>, ParamError> {
+        Params::numbers_of(name, self.list(name)?)
+    }
+
+    /// A list of exactly `N` numbers (joints, a vector, a box, a pose).
+    pub fn f64_array<const N: usize>(&self, name: &str) -> Result<[f64; N], ParamError> {
+        let values = self.f64_list(name)?;
+        let n = values.len();
+        values
+            .try_into()
+            .map_err(|_| ParamError::Invalid { name: name.to_string(), reason: format!("{n} numbers, expected {N}") })
+    }
+
+    /// A list of strings ([`crate::ParamType::StringList`]).
+    pub fn str_list(&self, name: &str) -> Result<Vec<String>, ParamError> {
+        self.list(name)?
+            .iter()
+            .enumerate()
+            .map(|(i, v)| match v {
+                ParamValue::String(s) => Ok(s.clone()),
+                other => Err(ParamError::Invalid {
+                    name: name.to_string(),
+                    reason: format!("element {i} is {}, not a string", other.type_name()),
+                }),
+            })
+            .collect()
+    }
+
+    /// Rows of numbers ([`crate::ParamType::FloatRows`]).
+    pub fn f64_rows(&self, name: &str) -> Result<Vec<Vec<f64>>, ParamError> {
+        self.list(name)?
+            .iter()
+            .enumerate()
+            .map(|(i, row)| match row {
+                ParamValue::List(cells) => Params::numbers_of(name, cells),
+                other => Err(ParamError::Invalid {
+                    name: name.to_string(),
+                    reason: format!("row {i} is {}, not a list", other.type_name()),
+                }),
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn list_getters_read_what_the_from_impls_wrote() {
+        let params = Params::new()
+            .with("joints", [0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+            .with("classes", ["floor", "wall"])
+            .with("capsules", vec![vec![0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.01]])
+            .with("fps", 30.0);
+        assert_eq!(params.f64_array::<6>("joints").unwrap()[1], -1.57);
+        assert_eq!(params.str_list("classes").unwrap(), vec!["floor".to_string(), "wall".to_string()]);
+        assert_eq!(params.f64_rows("capsules").unwrap()[0].len(), 7);
+        assert!(matches!(params.f64_array::<3>("joints"), Err(ParamError::Invalid { .. })));
+        assert!(matches!(params.f64_list("fps"), Err(ParamError::WrongType { .. })));
+        assert_eq!(params.get("joints").unwrap().to_string(), "[0, -1.57, 1.57, -1.57, -1.57, 0]");
     }
 }

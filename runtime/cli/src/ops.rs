@@ -85,6 +85,22 @@ fn spec_json(spec: &OperatorSpec) -> serde_json::Value {
                 ty["max"] = serde_json::json!(max);
             }
             ParamType::Choice(choices) => ty["choices"] = serde_json::json!(choices),
+            ParamType::FloatList { len, min, max } => {
+                ty["len"] = serde_json::json!(len);
+                ty["min"] = serde_json::json!(min);
+                ty["max"] = serde_json::json!(max);
+            }
+            ParamType::StringList { len } => ty["len"] = serde_json::json!(len),
+            ParamType::FloatRows { columns, rows, min, max } => {
+                ty["columns"] = serde_json::json!(columns);
+                ty["rows"] = serde_json::json!(rows);
+                ty["min"] = serde_json::json!(min);
+                ty["max"] = serde_json::json!(max);
+            }
+            ParamType::Pose(convention) => {
+                ty["convention"] = serde_json::json!(convention);
+                ty["len"] = serde_json::json!(convention.len());
+            }
             ParamType::Bool | ParamType::String | ParamType::Path => {}
         }
         serde_json::json!({
@@ -103,6 +119,7 @@ fn spec_json(spec: &OperatorSpec) -> serde_json::Value {
         "outputs": spec.outputs.iter().map(port).collect::<Vec<_>>(),
         "variadic_inputs": spec.variadic_inputs.as_ref().map(port_type_json),
         "params": spec.params.iter().map(param).collect::<Vec<_>>(),
+        "source": spec.source,
     })
 }
 
@@ -123,6 +140,10 @@ fn param_kind(ty: &ParamType) -> &'static str {
         ParamType::String => "string",
         ParamType::Path => "path",
         ParamType::Choice(_) => "choice",
+        ParamType::FloatList { .. } => "float-list",
+        ParamType::StringList { .. } => "string-list",
+        ParamType::FloatRows { .. } => "float-rows",
+        ParamType::Pose(_) => "pose",
     }
 }
 
@@ -146,6 +167,7 @@ fn write_list(registry: &Registry, out: &mut dyn Write) -> io::Result<()> {
 fn write_spec(spec: &OperatorSpec, out: &mut dyn Write) -> io::Result<()> {
     writeln!(out, "{} ({})", spec.name, kind_name(spec))?;
     writeln!(out, "  {}", spec.summary)?;
+    writeln!(out, "  source: {}", spec.source)?;
     writeln!(out, "\ninputs:")?;
     if spec.inputs.is_empty() && spec.variadic_inputs.is_none() {
         writeln!(out, "  (none)")?;
@@ -209,6 +231,24 @@ fn param_type_text(ty: &ParamType) -> String {
         ParamType::String => "string".into(),
         ParamType::Path => "path".into(),
         ParamType::Choice(choices) => format!("one of {}", choices.join("|")),
+        ParamType::FloatList { len, min, max } => {
+            let each = range(min.map(|v| v.to_string()), max.map(|v| v.to_string()));
+            if each.is_empty() {
+                format!("list of {}", len.describe("numbers"))
+            } else {
+                format!("list of {}, each{each}", len.describe("numbers"))
+            }
+        }
+        ParamType::StringList { len } => format!("list of {}", len.describe("strings")),
+        ParamType::FloatRows { columns, rows, min, max } => {
+            let each = range(min.map(|v| v.to_string()), max.map(|v| v.to_string()));
+            format!(
+                "list of {} of {columns} numbers{}",
+                rows.describe("rows"),
+                if each.is_empty() { String::new() } else { format!(", each{each}") }
+            )
+        }
+        ParamType::Pose(convention) => format!("pose {}", convention.describe()),
     }
 }
 
