@@ -64,6 +64,12 @@ pub trait Emitter {
     fn log(&mut self, level: LogLevel, text: String);
     /// Progress of a finite source: `done` items out of `total` (when known).
     fn progress(&mut self, done: u64, total: Option<u64>);
+    /// Progress of a long stage inside a node (`loop closures`, 12 of 45 pairs), shown by the
+    /// status view beside the node. The default forgets the stage name and reports the counts.
+    fn stage_progress(&mut self, stage: &str, done: u64, total: Option<u64>) {
+        let _ = stage;
+        self.progress(done, total);
+    }
     fn stop_requested(&self) -> bool;
     /// Sleeps up to `duration`; returns early with `false` when a stop is requested.
     fn sleep(&mut self, duration: Duration) -> bool;
@@ -113,6 +119,12 @@ impl<'a> Outputs<'a> {
 
     pub fn progress(&mut self, done: u64, total: Option<u64>) {
         self.emitter.progress(done, total);
+    }
+
+    /// Reports where a long stage inside this node is: `stage` in words (`loop closures`),
+    /// `done` of `total` steps. Call it at least at each stage's start and end.
+    pub fn stage_progress(&mut self, stage: &str, done: u64, total: Option<u64>) {
+        self.emitter.stage_progress(stage, done, total);
     }
 
     pub fn stop_requested(&self) -> bool {
