@@ -50,7 +50,7 @@ fn read_positions(path: &Path) -> Vec<(u64, Vector3<f64>)> {
         .map(|l| {
             let fields: Vec<&str> = l.split_whitespace().collect();
             assert_eq!(fields.len(), 8, "{}: not a TUM pose line: {l}", path.display());
-            let stamp = cellflow_camera::tum::parse_stamp(fields[0]).expect("time stamp");
+            let stamp = cellflow_formats::tum::parse_stamp(fields[0]).expect("time stamp");
             let xyz: Vec<f64> = fields[1..4].iter().map(|v| v.parse().unwrap()).collect();
             (stamp, Vector3::new(xyz[0], xyz[1], xyz[2]))
         })
@@ -143,7 +143,7 @@ fn chamfer_terms(
 ) -> (Vec<Point3<f64>>, f64, f64) {
     // Accuracy: every mesh vertex against the exact scene.
     let ply = std::fs::File::open(out.join("mesh.ply")).unwrap();
-    let mesh = cellflow_io::ply_reader::read_ply(std::io::BufReader::new(ply)).unwrap();
+    let mesh = cellflow_formats::ply::read_ply(std::io::BufReader::new(ply)).unwrap();
     let vertices: Vec<Point3<f64>> =
         mesh.xyz.iter().map(|v| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64)).collect();
     assert!(vertices.len() > 10_000, "{} vertices", vertices.len());
@@ -440,7 +440,7 @@ fn copy_bundled_prefix(dir: &Path, frames: usize) -> Vec<(std::path::PathBuf, st
 /// nothing from it and leaves it out of trajectory.txt; the run completes with a map.
 #[test]
 fn bad_frames_are_skipped_or_marked_never_a_panic() {
-    use cellflow_camera::png_codec;
+    use cellflow_formats::png as png_codec;
     let (data, out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let files = copy_bundled_prefix(data.path(), 6);
     std::fs::write(&files[1].0, b"not a PNG at all").unwrap();

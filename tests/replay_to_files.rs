@@ -5,13 +5,13 @@
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use cellflow_camera::png_codec::{read_gray16, read_rgb8};
-use cellflow_camera::synthetic_scene::SyntheticScene;
-use cellflow_camera::tum::{TumOptions, TumSequence, parse_stamp};
+use cellflow_camera::sim::Scene;
 use cellflow_cli::builtin_registry;
 use cellflow_engine::executor::{Event, Executor, Outcome, RunReport};
 use cellflow_engine::loader::{GraphSource, load_graph};
 use cellflow_engine::overrides::Override;
+use cellflow_formats::png::{read_gray16, read_rgb8};
+use cellflow_formats::tum::{TumFrameData, TumOptions, TumSequence, TumWriter, parse_stamp};
 use cellflow_tests::repo_root;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
@@ -78,8 +78,7 @@ fn assert_written_equals(out: &Path, sequence: &TumSequence) {
 fn replay_through_print_to_files_reproduces_the_sequence() {
     let dir = tempfile::tempdir().unwrap();
     // No associations.txt: the replay must pair colour and depth (3 ms apart) by time stamp.
-    let scene = SyntheticScene::new(SyntheticScene::tum_camera_scaled(64, 48));
-    scene.write_tum(&dir.path().join("seq"), 6, false).unwrap();
+    write_unassociated_sequence(&dir.path().join("seq"), 6);
     assert!(!dir.path().join("seq/associations.txt").exists());
 
     let graph = dir.path().join("graph.yaml");
@@ -132,13 +131,38 @@ fn bundled_sample_graph_replays_the_bundled_sequence() {
     assert_written_equals(&out.path().join("rgbd"), &sequence);
 }
 
-/// The committed sample is what `cargo run -p cellflow-camera --example make_tum_tiny` writes:
+/// `frames` views of the bundled tiny scene at 64×48, written without `associations.txt` and
+/// with each depth image 3 ms after its colour image, as a real RGB-D camera stamps them.
+fn write_unassociated_sequence(root: &Path, frames: usize) {
+    let scene = Scene::load(&repo_root().join("graphs/scenes/tiny.yaml")).unwrap().with_image_size(64, 48);
+    let mut writer = TumWriter::create(root).unwrap().without_associations();
+    writer.write_intrinsics(&scene.intrinsics).unwrap();
+    for (i, pose) in scene.trajectory().iter().take(frames).enumerate() {
+        let frame = scene.frame(i, pose);
+        writer
+            .write_frame(&TumFrameData {
+                rgb_stamp_ns: frame.timestamp_ns,
+                depth_stamp_ns: frame.timestamp_ns + 3_000_000,
+                width: 64,
+                height: 48,
+                colour: &frame.colour,
+                depth: &frame.depth,
+                labels: Some(&frame.labels),
+                world_from_camera: Some(frame.world_from_camera),
+            })
+            .unwrap();
+    }
+    writer.finish().unwrap();
+}
+
+/// The committed sample is what `sim_to_tum graphs/scenes/tiny.yaml OUT --clean` writes:
 /// regenerating it gives the same files, byte for byte.
 #[test]
 fn bundled_sample_is_what_its_generator_writes() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = SyntheticScene::new(SyntheticScene::tum_camera_scaled(160, 120));
-    scene.write_tum(dir.path(), 10, true).unwrap();
+    let mut scene = Scene::load(&repo_root().join("graphs/scenes/tiny.yaml")).unwrap();
+    scene.noise = scene.noise.clean();
+    scene.write_sequence(dir.path()).unwrap();
     let bundled = repo_root().join("graphs/data/tum_tiny");
     let mut compared = 0;
     for sub in ["", "rgb", "depth", "labels"] {
@@ -153,5 +177,5 @@ fn bundled_sample_is_what_its_generator_writes() {
             }
         }
     }
-    assert_eq!(compared, 5 + 3 * 10, "5 lists and intrinsics.json, 10 frames of 3 images");
+    assert_eq!(compared, 8 + 3 * 10, "4 lists, intrinsics, classes, objects and mesh; 10 frames of 3 images");
 }

@@ -1,11 +1,11 @@
 //! Debugging operators of cellflow: operators that observe a stream without changing it.
-//! [`print::Print`] is `debug/print`.
+//! [`ops::print::Print`] is `debug/print`.
 
-pub mod print;
+pub mod ops;
 
 use cellflow_api::Registry;
 
 /// Registers this family's operators: `debug/print`.
 pub fn register(registry: &mut Registry) {
-    registry.register::<print::Print>();
+    registry.register::<ops::print::Print>();
 }

@@ -1,22 +1,14 @@
-//! File sinks of cellflow: messages out to the formats other tools read (PNG, PLY, JSON, text,
-//! ROS map_server PGM + YAML),
-//! and `io/read-ply`, the source that reads a PLY point cloud back in.
-//!
-//! The encoders ([`png_codec`], [`ply`]) are plain functions usable without the runtime;
-//! [`write_files::WriteFiles`] (`io/write-files`) maps each message type to one of them.
+//! File operators of cellflow: `io/write-files` writes messages out in the formats other tools
+//! read (PNG, PLY, JSON, text, TUM poses, ROS map_server PGM + YAML), `io/read-ply` reads a PLY
+//! point cloud back in. The formats themselves are `cellflow-formats`; these are thin wrappers
+//! that map message types to them.
 
-pub mod mesh_ply;
-pub mod ply;
-pub mod ply_reader;
-pub mod png_codec;
-pub mod read_ply;
-pub mod ros_map;
-pub mod write_files;
+pub mod ops;
 
 use cellflow_api::Registry;
 
 /// Registers this family's operators: `io/write-files`, `io/read-ply`.
 pub fn register(registry: &mut Registry) {
-    registry.register::<read_ply::ReadPly>();
-    registry.register::<write_files::WriteFiles>();
+    registry.register::<ops::read_ply::ReadPly>();
+    registry.register::<ops::write_files::WriteFiles>();
 }

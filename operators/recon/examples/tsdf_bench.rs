@@ -23,8 +23,8 @@ mod common;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use cellflow_camera::intrinsics::read_intrinsics_json;
-use cellflow_camera::tum::{TumFrameData, TumOptions, TumSequence, TumWriter};
+use cellflow_formats::intrinsics::read_intrinsics_json;
+use cellflow_formats::tum::{TumFrameData, TumOptions, TumSequence, TumWriter};
 use cellflow_recon::{ColourPixels, DepthPixels, Observation, TsdfOptions, write_ply};
 use cellflow_schemas::Intrinsics;
 use common::{Object, Scene, Shape, VertexGrid, look_at, vertex};

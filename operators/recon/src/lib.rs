@@ -56,6 +56,7 @@ mod voxel_block;
 
 use cellflow_api::Registry;
 
+pub use cellflow_formats::ply::PlyWriteError;
 pub use fragments_operator::FragmentsOperator;
 pub use label_votes::{LabelVotes, NO_LABEL};
 pub use mesh::Mesh;
@@ -64,7 +65,7 @@ pub use objects_operator::ObjectsOperator;
 pub use observation::{ColourPixels, DepthPixels, Observation, ObservationError};
 pub use obstacle_map_operator::ObstacleMapOperator;
 pub use palette::LabelPalette;
-pub use ply::{PlyReadError, PlyWriteError, read_ply, write_ply, write_ply_to};
+pub use ply::{PlyReadError, read_ply, write_ply};
 pub use tsdf::{IntegrateError, IntegrationStats, Tsdf, TsdfOptions, TsdfOptionsError, Voxel};
 pub use tsdf_operator::TsdfOperator;
 pub use voxel_block::{BLOCK_SIDE, BLOCK_VOXELS};

@@ -1,127 +1,36 @@
-//! Binary little-endian PLY for [`Mesh`]: what Open3D, MeshLab and CloudCompare read.
-//!
-//! Vertex properties `float x y z`, `uchar red green blue` and, for labelled meshes,
-//! `ushort label`; faces as `list uchar uint vertex_indices`. [`read_ply`] reads back exactly
-//! this layout (it is for round trips and tests, not a general PLY reader).
+//! A [`Mesh`] as a PLY file, through the one PLY writer and reader of `cellflow-formats`
+//! (binary little-endian; `float x y z`, `uchar red green blue`, `ushort label` when labelled,
+//! faces as `list uchar int vertex_indices`): what Open3D, MeshLab and CloudCompare read.
 
-use std::io::{BufRead, BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
+
+use cellflow_formats::ply::{PlyReadError as FormatError, PlyVertices, PlyWriteError, read_ply_mesh, write_ply_file};
 
 use crate::mesh::Mesh;
 
-/// Why a PLY file could not be written.
+/// Why a PLY file could not be read as a mesh.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot write PLY {}: {source}", path.display())]
-pub struct PlyWriteError {
+#[error("PLY {}: {source}", path.display())]
+pub struct PlyReadError {
     pub path: PathBuf,
-    pub source: std::io::Error,
-}
-
-/// Why a PLY file could not be read.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum PlyReadError {
-    #[error("cannot read PLY {}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
-    /// The header is not the layout [`write_ply`] produces.
-    #[error("PLY {}: {what}", path.display())]
-    Format { path: PathBuf, what: String },
+    pub source: FormatError,
 }
 
 /// Writes `mesh` to `path` as binary little-endian PLY.
 pub fn write_ply(mesh: &Mesh, path: &Path) -> Result<(), PlyWriteError> {
-    let err = |source| PlyWriteError { path: path.to_path_buf(), source };
-    let file = std::fs::File::create(path).map_err(err)?;
-    let mut out = BufWriter::new(file);
-    write_ply_to(mesh, &mut out).map_err(err)?;
-    out.flush().map_err(err)
+    let vertices =
+        PlyVertices { xyz: &mesh.vertices, colour: Some(&mesh.colours), normal: None, label: mesh.labels.as_deref() };
+    write_ply_file(path, "cellflow-recon marching cubes", "world", &vertices, Some(&mesh.triangles))
 }
 
-/// Writes `mesh` as binary little-endian PLY to any writer.
-pub fn write_ply_to(mesh: &Mesh, out: &mut impl Write) -> std::io::Result<()> {
-    let labels = mesh.labels.as_deref();
-    let mut header = String::from("ply\nformat binary_little_endian 1.0\ncomment cellflow-recon marching cubes\n");
-    header += &format!("element vertex {}\n", mesh.vertices.len());
-    header += "property float x\nproperty float y\nproperty float z\n";
-    header += "property uchar red\nproperty uchar green\nproperty uchar blue\n";
-    if labels.is_some() {
-        header += "property ushort label\n";
-    }
-    header += &format!("element face {}\nproperty list uchar uint vertex_indices\nend_header\n", mesh.triangles.len());
-    out.write_all(header.as_bytes())?;
-    let mut record = Vec::with_capacity(17);
-    for (i, v) in mesh.vertices.iter().enumerate() {
-        record.clear();
-        for c in v {
-            record.extend_from_slice(&c.to_le_bytes());
-        }
-        record.extend_from_slice(&mesh.colours.get(i).copied().unwrap_or_default());
-        if let Some(labels) = labels {
-            record.extend_from_slice(&labels.get(i).copied().unwrap_or(crate::NO_LABEL).to_le_bytes());
-        }
-        out.write_all(&record)?;
-    }
-    for t in &mesh.triangles {
-        record.clear();
-        record.push(3);
-        for i in t {
-            record.extend_from_slice(&i.to_le_bytes());
-        }
-        out.write_all(&record)?;
-    }
-    Ok(())
-}
-
-/// Reads a PLY written by [`write_ply`].
+/// Reads a PLY mesh (any layout the `cellflow-formats` reader takes) as a [`Mesh`]; vertices
+/// without colour read as black.
 pub fn read_ply(path: &Path) -> Result<Mesh, PlyReadError> {
-    let io = |source| PlyReadError::Io { path: path.to_path_buf(), source };
-    let format = |what: String| PlyReadError::Format { path: path.to_path_buf(), what };
-    let mut input = BufReader::new(std::fs::File::open(path).map_err(io)?);
-    let (mut vertices, mut faces, mut labelled) = (None, None, false);
-    let mut line = String::new();
-    loop {
-        line.clear();
-        if input.read_line(&mut line).map_err(io)? == 0 {
-            return Err(format("header ends before end_header".into()));
-        }
-        let words: Vec<&str> = line.split_whitespace().collect();
-        match words.as_slice() {
-            ["end_header"] => break,
-            ["format", f, _] if *f != "binary_little_endian" => return Err(format(format!("format {f}"))),
-            ["element", "vertex", n] => vertices = n.parse::<usize>().ok(),
-            ["element", "face", n] => faces = n.parse::<usize>().ok(),
-            ["property", "ushort", "label"] => labelled = true,
-            _ => {}
-        }
-    }
-    let (Some(nv), Some(nf)) = (vertices, faces) else {
-        return Err(format("missing vertex or face count".into()));
-    };
-    let mut mesh = Mesh { labels: labelled.then(Vec::new), ..Mesh::default() };
-    let mut record = vec![0u8; if labelled { 17 } else { 15 }];
-    for _ in 0..nv {
-        input.read_exact(&mut record).map_err(io)?;
-        let f = |i: usize| f32::from_le_bytes(record[i * 4..i * 4 + 4].try_into().expect("4 bytes"));
-        mesh.vertices.push([f(0), f(1), f(2)]);
-        mesh.colours.push([record[12], record[13], record[14]]);
-        if let Some(labels) = &mut mesh.labels {
-            labels.push(u16::from_le_bytes([record[15], record[16]]));
-        }
-    }
-    let mut face = [0u8; 13];
-    for _ in 0..nf {
-        input.read_exact(&mut face).map_err(io)?;
-        if face[0] != 3 {
-            return Err(format(format!("a face with {} vertices", face[0])));
-        }
-        let idx = |i: usize| u32::from_le_bytes(face[1 + i * 4..5 + i * 4].try_into().expect("4 bytes"));
-        let t = [idx(0), idx(1), idx(2)];
-        if t.iter().any(|&i| i as usize >= nv) {
-            return Err(format(format!("face {t:?} indexes past {nv} vertices")));
-        }
-        mesh.triangles.push(t);
-    }
-    Ok(mesh)
+    let err = |source| PlyReadError { path: path.to_path_buf(), source };
+    let file = std::fs::File::open(path).map_err(|e| err(FormatError::Io(e)))?;
+    let ply = read_ply_mesh(std::io::BufReader::new(file)).map_err(err)?;
+    let colours = ply.vertices.colour.unwrap_or_else(|| vec![[0; 3]; ply.vertices.xyz.len()]);
+    Ok(Mesh { vertices: ply.vertices.xyz, colours, labels: ply.vertices.label, triangles: ply.triangles })
 }
 
 #[cfg(test)]

@@ -244,7 +244,7 @@ impl Operator for TsdfOperator {
             ),
         );
         if let Some(path) = &self.ply {
-            write_ply(&mesh, path).map_err(|e| OperatorError::io(e.to_string(), e.source))?;
+            write_ply(&mesh, path).map_err(OperatorError::other)?;
         }
         out.send("mesh", mesh.to_message("world", self.last_timestamp_ns)?)?;
         out.send("trajectory", Text::build(&self.trajectory, self.last_timestamp_ns))?;

@@ -14,7 +14,7 @@ use std::time::Instant;
 use cellflow_api::harness::RecordingEmitter;
 use cellflow_api::schemas::{Encoding, PoseView, RgbdFrame};
 use cellflow_api::{InitContext, Input, MessageBuf, Operator};
-use cellflow_camera::tum::{TumOptions, TumSequence};
+use cellflow_formats::tum::{TumOptions, TumSequence};
 use cellflow_recon::FragmentsOperator;
 use nalgebra::Isometry3;
 
@@ -28,7 +28,7 @@ fn sequence_root() -> PathBuf {
 fn messages() -> (Vec<MessageBuf>, Vec<Isometry3<f64>>) {
     let root = sequence_root();
     let sequence = TumSequence::open(&root, &TumOptions::default()).expect("sequence opens");
-    let k = cellflow_camera::intrinsics::read_intrinsics_json(&root.join("intrinsics.json")).expect("intrinsics");
+    let k = cellflow_formats::intrinsics::read_intrinsics_json(&root.join("intrinsics.json")).expect("intrinsics");
     let mut out = (Vec::new(), Vec::new());
     for (i, f) in sequence.frames().iter().enumerate() {
         let images = TumSequence::read_images(f, None).expect("images decode");

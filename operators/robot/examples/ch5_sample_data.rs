@@ -144,7 +144,8 @@ fn main() {
         eprintln!("{out}: {e}");
         std::process::exit(1);
     });
-    if let Err(e) = cellflow_io::ply::write_ply(std::io::BufWriter::new(file), &view) {
+    if let Err(e) = cellflow_formats::ply::write_cloud(std::io::BufWriter::new(file), "cellflow ch5 sample data", &view)
+    {
         eprintln!("{out}: {e}");
         std::process::exit(1);
     }

@@ -150,7 +150,7 @@ impl Scene {
                         let file = base_dir.join(&path);
                         let shown = file.display();
                         let reader = std::fs::File::open(&file).map_err(|e| bad(&format!("{shown}: {e}")))?;
-                        let mesh = cellflow_io::ply_reader::read_ply_mesh(std::io::BufReader::new(reader))
+                        let mesh = cellflow_formats::ply::read_ply_mesh(std::io::BufReader::new(reader))
                             .map_err(|e| bad(&format!("{shown}: {e}")))?;
                         if mesh.triangles.is_empty() {
                             return Err(bad(&format!("{shown}: the mesh has no triangles")));

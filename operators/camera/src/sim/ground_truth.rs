@@ -2,14 +2,14 @@
 //! per-vertex colour and class label), the object boxes (JSON), and whole sequences in the
 //! TUM RGB-D layout (colour, depth16, labels, `groundtruth.txt`, `intrinsics.json`).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Isometry3;
 use serde::Serialize;
 
 use super::scene::Scene;
-use crate::tum::{TumFrameData, TumWriteError, TumWriter};
+use cellflow_formats::ply::{PlyVertices, PlyWriteError, write_ply_file};
+use cellflow_formats::tum::{TumFrameData, TumWriteError, TumWriter};
 
 /// One rendered frame after the sensor model.
 #[derive(Clone, Debug, PartialEq)]
@@ -99,7 +99,7 @@ impl Scene {
         let root = writer.finish()?;
         let io = |path: PathBuf| move |source| SimWriteError::Io { path, source };
         let ply = root.join("scene_mesh.ply");
-        self.mesh().write_ply(&ply).map_err(io(ply.clone()))?;
+        self.mesh().write_ply(&ply)?;
         let json = root.join("objects.json");
         let text = serde_json::to_string_pretty(&self.object_boxes()).expect("plain data serialises");
         std::fs::write(&json, text + "\n").map_err(io(json.clone()))?;
@@ -115,6 +115,8 @@ impl Scene {
 pub enum SimWriteError {
     #[error(transparent)]
     Tum(#[from] TumWriteError),
+    #[error("scene mesh: {0}")]
+    Mesh(#[from] PlyWriteError),
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
 }
@@ -141,30 +143,9 @@ pub struct SceneMesh {
 
 impl SceneMesh {
     /// Binary little-endian PLY: `x y z red green blue label` per vertex, then the faces.
-    pub fn write_ply(&self, path: &Path) -> std::io::Result<()> {
-        let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-        write!(
-            out,
-            "ply\nformat binary_little_endian 1.0\ncomment cellflow camera/sim ground truth\nelement vertex {}\n\
-             property float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\n\
-             property uchar blue\nproperty ushort label\nelement face {}\nproperty list uchar int vertex_indices\n\
-             end_header\n",
-            self.vertices.len(),
-            self.triangles.len()
-        )?;
-        for ((v, c), l) in self.vertices.iter().zip(&self.colours).zip(&self.labels) {
-            for x in v {
-                out.write_all(&x.to_le_bytes())?;
-            }
-            out.write_all(c)?;
-            out.write_all(&l.to_le_bytes())?;
-        }
-        for t in &self.triangles {
-            out.write_all(&[3])?;
-            for i in t {
-                out.write_all(&(*i as i32).to_le_bytes())?;
-            }
-        }
-        out.flush()
+    pub fn write_ply(&self, path: &Path) -> Result<(), PlyWriteError> {
+        let vertices =
+            PlyVertices { xyz: &self.vertices, colour: Some(&self.colours), normal: None, label: Some(&self.labels) };
+        write_ply_file(path, "cellflow camera/sim ground truth", "world", &vertices, Some(&self.triangles))
     }
 }

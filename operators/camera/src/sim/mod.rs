@@ -10,7 +10,7 @@
 //! - `ground_truth.rs`: frames with their pose and labels ([`Scene::frame`]), the scene mesh
 //!   (PLY), object boxes (JSON) and [`Scene::write_sequence`] in the TUM RGB-D layout, which
 //!   `camera/replay` and Open3D read;
-//! - [`SimCamera`] (`operator.rs`): the source operator.
+//! - the source operator `camera/sim` is `ops/sim.rs`.
 //!
 //! `graphs/scenes/cell.yaml` is the manufacturing cell of chapter 4 (floor, walls, workstation,
 //! shelf, cabinet, table, chairs, an AGV).
@@ -18,7 +18,6 @@
 mod geometry;
 mod ground_truth;
 mod noise;
-mod operator;
 mod path;
 mod render;
 mod scene;
@@ -26,7 +25,6 @@ mod scene;
 pub use geometry::{CYLINDER_SEGMENTS, Hit, Solid};
 pub use ground_truth::{FIRST_STAMP_NS, ObjectBox, SceneMesh, SimFrame, SimWriteError};
 pub use noise::SensorNoise;
-pub use operator::SimCamera;
 pub use path::{CameraPath, Facing, Orbit, Waypoint, look_at};
 pub use render::ExactView;
 pub use scene::{Scene, SceneError, SceneObject, ScenePart, Texture};

@@ -37,7 +37,7 @@ pub struct SensorNoise {
 impl Default for SensorNoise {
     fn default() -> SensorNoise {
         SensorNoise {
-            depth_scale: crate::tum::DEFAULT_DEPTH_SCALE,
+            depth_scale: cellflow_formats::tum::DEFAULT_DEPTH_SCALE,
             noise_k: 0.0,
             dropout: 0.0,
             edge_holes: 0.0,

@@ -6,6 +6,7 @@ use std::path::Path;
 use nalgebra::{Point3, Vector3};
 
 use super::*;
+use crate::ops::sim::SimCamera;
 
 const SMALL: &str = r#"
 name: two-chairs
@@ -113,9 +114,9 @@ fn mesh_boxes_and_sequence_files() {
     for file in ["rgb.txt", "depth.txt", "groundtruth.txt", "intrinsics.json", "scene_mesh.ply", "objects.json"] {
         assert!(root.join(file).is_file(), "{file}");
     }
-    let sequence = crate::tum::TumSequence::open(&root, &Default::default()).unwrap();
+    let sequence = cellflow_formats::tum::TumSequence::open(&root, &Default::default()).unwrap();
     assert_eq!(sequence.len(), 4);
-    let images = crate::tum::TumSequence::read_images(&sequence.frames()[2], Some((80, 60))).unwrap();
+    let images = cellflow_formats::tum::TumSequence::read_images(&sequence.frames()[2], Some((80, 60))).unwrap();
     assert_eq!(images.depth, scene.frame(2, &scene.trajectory()[2]).depth, "depth PNG holds the frame");
     let gt = sequence.frames()[2].world_from_camera.unwrap();
     assert!((gt.translation.vector - scene.trajectory()[2].translation.vector).norm() < 1e-6);
@@ -205,12 +206,13 @@ fn the_bundled_sequence_is_what_the_generator_writes() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../graphs");
     let mut scene = Scene::load(&root.join("scenes/cell.yaml")).unwrap().with_image_size(160, 120);
     scene.frames = 100;
-    let sequence = crate::tum::TumSequence::open(&root.join("data/cell_small"), &Default::default()).unwrap();
+    let sequence =
+        cellflow_formats::tum::TumSequence::open(&root.join("data/cell_small"), &Default::default()).unwrap();
     assert_eq!(sequence.len(), 100);
     let poses = scene.trajectory();
     for i in [0, 57, 99] {
         let frame = scene.frame(i, &poses[i]);
-        let images = crate::tum::TumSequence::read_images(&sequence.frames()[i], Some((160, 120))).unwrap();
+        let images = cellflow_formats::tum::TumSequence::read_images(&sequence.frames()[i], Some((160, 120))).unwrap();
         assert!(images.depth == frame.depth, "frame {i}: depth differs; regenerate graphs/data/cell_small");
         assert!(images.colour == frame.colour, "frame {i}: colour differs");
         assert_eq!(images.labels.as_deref(), Some(&frame.labels[..]), "frame {i}: labels differ");

@@ -224,8 +224,8 @@ impl OdometryResult {
 ///
 /// With [`OdometryOptions::check_inverse`] (the default) the motion is also estimated the other
 /// way round, `source_from_target` from `initial⁻¹`. Why: Gauss–Newton from the identity can
-/// settle in a local minimum that still passes the fitness test. On `graphs/data/tum_tiny`'s
-/// first pair, older → newer, the coarsest level (40×30, where the depth masks leave only
+/// settle in a local minimum that still passes the fitness test. On the first pair of the slide
+/// sequence (`tests/fixtures/slide_sequence`), older → newer, the coarsest level (40×30, where the depth masks leave only
 /// ~120 correspondences) took a first step of 19 cm for a 6.7 cm motion and then slid into a
 /// 15° roll about the optical axis; fitness 0.47 against 0.54 for the true motion, so the
 /// fitness check could not tell. The reverse direction samples the other image and its masks

@@ -194,9 +194,9 @@ fn recorded_sequence(root: &std::path::Path) -> Vec<RecordedFrame> {
 
 /// The first `count` frames of a TUM-layout sequence.
 fn recorded_frames(root: &std::path::Path, count: usize) -> Vec<RecordedFrame> {
-    use cellflow_camera::tum::{TumOptions, TumSequence};
+    use cellflow_formats::tum::{TumOptions, TumSequence};
     let sequence = TumSequence::open(root, &TumOptions::default()).expect("sequence opens");
-    let intrinsics = cellflow_camera::intrinsics::read_intrinsics_json(&root.join("intrinsics.json")).unwrap();
+    let intrinsics = cellflow_formats::intrinsics::read_intrinsics_json(&root.join("intrinsics.json")).unwrap();
     sequence
         .frames()
         .iter()
@@ -213,8 +213,15 @@ fn recorded_frames(root: &std::path::Path, count: usize) -> Vec<RecordedFrame> {
         .collect()
 }
 
+/// The ten-frame sliding-camera sequence (160×120, exact depth) that was the bundled sample
+/// before the sample was rendered by `camera/sim`; kept because it reproduces the one-way
+/// local minimum below.
 fn repo_data(name: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../graphs/data").join(name)
+}
+
+fn slide_sequence() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/slide_sequence")
 }
 
 /// `older_from_newer` estimated both ways round: newer as source, and older as source inverted.
@@ -225,8 +232,8 @@ fn both_ways(older: &OdometryFrame, newer: &OdometryFrame, options: &OdometryOpt
 }
 
 #[test]
-fn both_directions_agree_on_every_pair_of_the_bundled_tum_sample() {
-    let frames = recorded_sequence(&repo_data("tum_tiny"));
+fn both_directions_agree_on_every_pair_of_the_slide_sequence() {
+    let frames = recorded_sequence(&slide_sequence());
     let prepared: Vec<OdometryFrame> = frames.iter().map(RecordedFrame::odometry_frame).collect();
     let options = OdometryOptions::default();
     for i in 0..frames.len() - 1 {
@@ -235,18 +242,18 @@ fn both_directions_agree_on_every_pair_of_the_bundled_tum_sample() {
         assert!(a.is_success() && b.is_success(), "pair {i}: {a:?} {b:?}");
         let (e1, e2) = (pose_error(&truth, &a.target_from_source), pose_error(&truth, &b.target_from_source.inverse()));
         let between = pose_error(&a.target_from_source, &b.target_from_source.inverse());
-        eprintln!("tum_tiny pair {i}: newer->older {e1:?}, older->newer {e2:?}, between {between:?}");
+        eprintln!("slide pair {i}: newer->older {e1:?}, older->newer {e2:?}, between {between:?}");
         // 6.7 cm and 1.1° a frame on noisy 160×120 depth.
         assert!(e1.0 < 0.005 && e1.1 < 0.3 && e2.0 < 0.005 && e2.1 < 0.3, "pair {i}: {e1:?} {e2:?}");
         assert!(between.0 < 0.005 && between.1 < 0.5, "pair {i}: the directions disagree by {between:?}");
     }
 }
 
-/// The recorded failure: on tum_tiny's first pair, one-way Gauss–Newton from the older frame
+/// The recorded failure: on the slide sequence's first pair, one-way Gauss–Newton from the older frame
 /// converges to a wrong motion that passes the fitness check; the inverse check finds it.
 #[test]
-fn the_inverse_check_catches_the_one_way_local_minimum_of_tum_tiny() {
-    let frames = recorded_sequence(&repo_data("tum_tiny"));
+fn the_inverse_check_catches_the_one_way_local_minimum_of_the_slide_sequence() {
+    let frames = recorded_sequence(&slide_sequence());
     let (older, newer) = (frames[0].odometry_frame(), frames[1].odometry_frame());
     let truth = frames[0].world_from_camera.inverse() * frames[1].world_from_camera;
     let one_way = OdometryOptions { check_inverse: false, ..OdometryOptions::default() };

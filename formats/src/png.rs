@@ -1,7 +1,7 @@
 //! PNG files of cellflow, read and written: 8-bit colour, 8-bit grey and 16-bit single-channel
 //! depth and labels (the TUM RGB-D layout, and what `io/write-files` writes), values unchanged.
 //! Decoding checks colour type and bit depth, so a wrong file is an error naming it, never a
-//! silently mis-scaled image. `cellflow-camera` reads and writes its sequences through this module.
+//! silently mis-scaled image. The TUM reader and writer ([`crate::tum`]) go through this module.
 
 use std::fs::File;
 use std::io::{BufReader, BufWriter};
@@ -16,9 +16,9 @@ pub enum PngError {
     Io { path: PathBuf, source: std::io::Error },
     /// The bytes are not a PNG the decoder understands.
     #[error("{}: not a readable PNG: {source}", path.display())]
-    Decode { path: PathBuf, source: png::DecodingError },
+    Decode { path: PathBuf, source: ::png::DecodingError },
     #[error("{}: cannot encode PNG: {source}", path.display())]
-    Encode { path: PathBuf, source: png::EncodingError },
+    Encode { path: PathBuf, source: ::png::EncodingError },
     /// A PNG whose pixel format is not what this kind of image needs (e.g. 8-bit depth).
     #[error("{}: {found}, expected {expected}", path.display())]
     Format { path: PathBuf, found: String, expected: &'static str },
@@ -163,16 +163,34 @@ pub fn write_gray16(path: &Path, width: u32, height: u32, values: &[u16]) -> Res
     encode(path, width, height, png::ColorType::Grayscale, png::BitDepth::Sixteen, &be)
 }
 
-/// Test helper shared by this module's and `write_files`' tests: a PNG's colour type, bit
-/// depth and raw (unexpanded) sample bytes, straight from the `png` decoder.
+pub use png::{BitDepth, ColorType};
+
+/// A PNG as stored: colour type, bit depth and the raw samples (16-bit ones big-endian, no
+/// expansion), for checking what a writer wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RawPng {
+    pub width: u32,
+    pub height: u32,
+    pub colour_type: ColorType,
+    pub bit_depth: BitDepth,
+    pub samples: Vec<u8>,
+}
+
+/// Reads a PNG without any transformation.
+pub fn read_raw(path: &Path) -> Result<RawPng, PngError> {
+    let mut reader = open(path, png::Transformations::IDENTITY)?;
+    let samples = decode_all(&mut reader, path)?;
+    let info = reader.info();
+    let (width, height) = (info.width, info.height);
+    let (colour_type, bit_depth) = reader.output_color_type();
+    Ok(RawPng { width, height, colour_type, bit_depth, samples })
+}
+
+/// Test helper of this module: colour type, bit depth and raw samples.
 #[cfg(test)]
-pub(crate) fn test_decode(path: &Path) -> (png::ColorType, png::BitDepth, Vec<u8>) {
-    let file = BufReader::new(File::open(path).unwrap());
-    let mut reader = png::Decoder::new(file).read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-    reader.next_frame(&mut buf).unwrap();
-    let (c, d) = reader.output_color_type();
-    (c, d, buf)
+fn test_decode(path: &Path) -> (png::ColorType, png::BitDepth, Vec<u8>) {
+    let raw = read_raw(path).unwrap();
+    (raw.colour_type, raw.bit_depth, raw.samples)
 }
 
 #[cfg(test)]

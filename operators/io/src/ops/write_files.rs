@@ -33,12 +33,14 @@ use cellflow_api::{
 };
 use nalgebra::Isometry3;
 
-use crate::mesh_ply::write_mesh_ply;
-use crate::ply::write_ply;
-use crate::png_codec::{write_gray16, write_mono8, write_rgb8};
 use cellflow_api::schemas::{OccupancyGridMsg, type_names::OCCUPANCY_GRID};
+use cellflow_formats::ply::{PlyWriteError, write_cloud, write_mesh};
+use cellflow_formats::png::{write_gray16, write_mono8, write_rgb8};
+use cellflow_formats::ros_map;
+use cellflow_formats::tum::pose_line;
 
-use crate::ros_map;
+/// The comment line of every PLY this operator writes.
+const PLY_COMMENT: &str = "written by cellflow io/write-files";
 
 /// Where files go.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -91,12 +93,16 @@ fn create_dir(path: &Path) -> Result<(), OperatorError> {
     std::fs::create_dir_all(path).map_err(|e| io_error(path, e))
 }
 
-/// One TUM trajectory line `t tx ty tz qx qy qz qw` (Rust's shortest exact decimals).
+/// One TUM trajectory line `t tx ty tz qx qy qz qw`, newline-terminated.
 fn tum_pose_line(timestamp_ns: u64, pose: &Isometry3<f64>) -> String {
-    let t = pose.translation.vector;
-    let q = pose.rotation.quaternion().coords;
-    let stamp = format!("{}.{:09}", timestamp_ns / 1_000_000_000, timestamp_ns % 1_000_000_000);
-    format!("{stamp} {} {} {} {} {} {} {}\n", t.x, t.y, t.z, q.x, q.y, q.z, q.w)
+    pose_line(timestamp_ns, pose) + "\n"
+}
+
+fn ply_io(e: PlyWriteError) -> std::io::Error {
+    match e {
+        PlyWriteError::Io(e) => e,
+        other => std::io::Error::new(std::io::ErrorKind::InvalidData, other.to_string()),
+    }
 }
 
 /// Writes one image as PNG: 8-bit for rgb8 and mono8, 16-bit raw for depth16 and label16,
@@ -270,12 +276,12 @@ impl Operator for WriteFiles {
             MessageKind::PointCloud => {
                 let cloud = PointCloudView::parse(msg)?;
                 let path = self.target(name, count, "ply")?;
-                self.write_bytes(&path, |out| write_ply(out, &cloud))?;
+                self.write_bytes(&path, |out| write_cloud(out, PLY_COMMENT, &cloud).map_err(ply_io))?;
             }
             MessageKind::Mesh => {
                 let mesh = MeshView::parse(msg)?;
                 let path = self.target(name, count, "ply")?;
-                self.write_bytes(&path, |out| write_mesh_ply(out, &mesh))?;
+                self.write_bytes(&path, |out| write_mesh(out, PLY_COMMENT, &mesh).map_err(ply_io))?;
             }
             MessageKind::Structured if StructuredView::parse(msg)?.schema == OCCUPANCY_GRID => {
                 let grid: OccupancyGridMsg = StructuredView::parse(msg)?
@@ -354,7 +360,11 @@ impl Operator for WriteFiles {
 
 #[cfg(test)]
 mod tests {
-    use crate::png_codec::test_decode as decode;
+    fn decode(path: &std::path::Path) -> (ColorType, BitDepth, Vec<u8>) {
+        let raw = read_raw(path).unwrap();
+        (raw.colour_type, raw.bit_depth, raw.samples)
+    }
+    use cellflow_formats::png::{BitDepth, ColorType, read_raw};
 
     use cellflow_api::MessageBuf;
     use cellflow_api::harness::RecordingEmitter;
@@ -416,13 +426,13 @@ mod tests {
         assert_eq!(poses.lines().count(), 3);
         for (i, ((_, colour, depth, pose), line)) in frames.iter().zip(poses.lines()).enumerate() {
             let colour_png = decode(&root.join(format!("colour/{i:06}.png")));
-            assert_eq!(colour_png, (png::ColorType::Rgb, png::BitDepth::Eight, colour.clone()));
+            assert_eq!(colour_png, (ColorType::Rgb, BitDepth::Eight, colour.clone()));
             let depth_png = decode(&root.join(format!("depth/{i:06}.png")));
-            assert_eq!(depth_png, (png::ColorType::Grayscale, png::BitDepth::Sixteen, be16(depth)));
+            assert_eq!(depth_png, (ColorType::Grayscale, BitDepth::Sixteen, be16(depth)));
             assert!(root.join(format!("labels/{i:06}.png")).is_file());
             let (stamp, numbers) = line.split_once(' ').unwrap();
             let ns = 1_305_031_102_175_304_000 + i as u64 * 33_333_333;
-            assert_eq!(stamp, format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000));
+            assert_eq!(cellflow_formats::tum::parse_stamp(stamp), Some(ns), "stamps are written exactly");
             let v: Vec<f64> = numbers.split(' ').map(|f| f.parse().unwrap()).collect();
             let q = pose.rotation.quaternion().coords;
             let t = pose.translation.vector;
@@ -453,11 +463,11 @@ mod tests {
             feed(&mut op, name, i, msg).unwrap();
         }
         let read = |name: &str| decode(&dir.path().join(name).join("000000.png"));
-        assert_eq!(read("rgb"), (png::ColorType::Rgb, png::BitDepth::Eight, vec![1, 2, 3, 4, 5, 6]));
-        assert_eq!(read("mono"), (png::ColorType::Grayscale, png::BitDepth::Eight, vec![7, 8]));
+        assert_eq!(read("rgb"), (ColorType::Rgb, BitDepth::Eight, vec![1, 2, 3, 4, 5, 6]));
+        assert_eq!(read("mono"), (ColorType::Grayscale, BitDepth::Eight, vec![7, 8]));
         assert_eq!(read("depth").2, be16(&[5000, 65535]));
         assert_eq!(read("labels").2, be16(&[3, 300]));
-        assert_eq!(read("metres"), (png::ColorType::Grayscale, png::BitDepth::Sixteen, be16(&[1235, 0])));
+        assert_eq!(read("metres"), (ColorType::Grayscale, BitDepth::Sixteen, be16(&[1235, 0])));
     }
 
     #[test]
@@ -487,7 +497,7 @@ mod tests {
             timestamp_ns: 2_500_000_000,
         };
         feed(&mut op, "pose", 3, &pose.build()).unwrap();
-        assert_eq!(std::fs::read_to_string(dir.path().join("pose.txt")).unwrap(), "2.500000000 1 2 3 0 0 0 1\n");
+        assert_eq!(std::fs::read_to_string(dir.path().join("pose.txt")).unwrap(), "2.500000 1 2 3 0 0 0 1\n");
     }
 
     #[test]

@@ -10,7 +10,7 @@ use cellflow_api::{
 };
 use nalgebra::Isometry3;
 
-use super::scene::Scene;
+use crate::sim::Scene;
 
 pub struct SimCamera {
     scene: Scene,

@@ -4,7 +4,7 @@
 //!
 //! The payload is [`OccupancyGridMsg`] (schemas), as `recon/obstacle-map` emits it.
 
-use cellflow_api::schemas::OccupancyGridMsg;
+use cellflow_schemas::OccupancyGridMsg;
 
 /// The binary PGM (P5) bytes.
 pub fn pgm(grid: &OccupancyGridMsg) -> Vec<u8> {

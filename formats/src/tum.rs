@@ -24,7 +24,7 @@ use cellflow_schemas::Intrinsics;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::intrinsics::{IntrinsicsError, write_intrinsics_json};
-use crate::png_codec::{self, PngError};
+use crate::png::{self as png_codec, PngError};
 
 /// Depth units per metre of the TUM RGB-D depth images.
 pub const DEFAULT_DEPTH_SCALE: f64 = 5000.0;

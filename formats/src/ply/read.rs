@@ -418,7 +418,7 @@ mod tests {
     use cellflow_schemas::{PointCloud, PointCloudView};
 
     use super::*;
-    use crate::ply::write_ply;
+    use crate::ply::write_cloud;
 
     #[test]
     fn what_write_ply_writes_reads_back_equal() {
@@ -428,7 +428,7 @@ mod tests {
         let label = [2u16, 101, 65535];
         let msg = PointCloud::from_slices("world", 0, &xyz, Some(&colour), Some(&normal), Some(&label)).unwrap();
         let mut bytes = Vec::new();
-        write_ply(&mut bytes, &PointCloudView::parse(&msg).unwrap()).unwrap();
+        write_cloud(&mut bytes, "", &PointCloudView::parse(&msg).unwrap()).unwrap();
         let cloud = read_ply(bytes.as_slice()).unwrap();
         assert_eq!(cloud.frame_id, "world");
         assert_eq!(cloud.xyz, xyz);

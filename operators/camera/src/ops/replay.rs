@@ -14,9 +14,9 @@ use cellflow_api::{
     PortSpec, PortType, SourceState,
 };
 
-use crate::intrinsics::read_intrinsics_json;
-use crate::png_codec;
-use crate::tum::{DEFAULT_DEPTH_SCALE, TumOptions, TumSequence};
+use cellflow_formats::intrinsics::read_intrinsics_json;
+use cellflow_formats::png as png_codec;
+use cellflow_formats::tum::{DEFAULT_DEPTH_SCALE, TumOptions, TumSequence};
 
 /// The frame id every replayed frame carries.
 pub const FRAME_ID: &str = "camera";
@@ -249,8 +249,8 @@ mod tests {
     use nalgebra::{Isometry3, Vector3};
 
     use super::*;
-    use crate::intrinsics::write_intrinsics_json;
-    use crate::tum::{TumFrameData, TumWriter};
+    use cellflow_formats::intrinsics::write_intrinsics_json;
+    use cellflow_formats::tum::{TumFrameData, TumWriter};
 
     fn run(replay: &mut Replay, recorder: &mut RecordingEmitter) {
         let spec = Replay::spec();

@@ -1,4 +1,4 @@
-//! `io/read-ply`: a source that reads one PLY point cloud file ([`crate::ply_reader`]) and emits
+//! `io/read-ply`: a source that reads one PLY point cloud file ([`cellflow_formats::ply::read_ply`]) and emits
 //! it once as a `cellflow/PointCloud`, then ends: the replay of a recorded or generated cloud,
 //! e.g. an affordance-labelled one for `manipulation/geometry`.
 //!
@@ -11,7 +11,7 @@ use cellflow_api::{
     ParamType, Params, PortSpec, PortType, SourceState,
 };
 
-use crate::ply_reader::read_ply;
+use cellflow_formats::ply::read_ply;
 
 pub struct ReadPly {
     /// The message to send; `None` once sent.

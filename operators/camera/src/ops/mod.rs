@@ -1,0 +1,4 @@
+//! One file per operator: `op: camera/NAME` is `ops/NAME.rs`.
+
+pub mod replay;
+pub mod sim;

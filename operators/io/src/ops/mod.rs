@@ -1,0 +1,4 @@
+//! One file per operator: `op: io/NAME` is `ops/NAME.rs` (`-` as `_`).
+
+pub mod read_ply;
+pub mod write_files;
