@@ -5,7 +5,7 @@ Usage (from the repository root):
 
     cargo build --release -p cellflow-recon --example tsdf_bench
     target/release/examples/tsdf_bench --write-tum /tmp/room30          # or any TUM sequence
-    /work/venvs/open3d/bin/python tools/open3d_tsdf/bench_scalable.py /tmp/room30 [--threads 1,2]
+    $O3D/bin/python tools/open3d_tsdf/bench_scalable.py /tmp/room30 [--threads 1,2]
 
 Each measurement runs in its own process so that peak RSS (VmHWM) belongs to that run only.
 Open3D runs with OMP_NUM_THREADS=1 (faster than 2 on these 2-core machines); it reads the

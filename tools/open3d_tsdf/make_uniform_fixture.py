@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Write the Open3D UniformTSDFVolume fixture of operators/recon/tests/open3d_uniform.rs.
 
-    /work/venvs/open3d/bin/python tools/open3d_tsdf/make_uniform_fixture.py [OUT_DIR]
+    $O3D/bin/python tools/open3d_tsdf/make_uniform_fixture.py [OUT_DIR]
 
 (default OUT_DIR: operators/recon/tests/fixtures/open3d_uniform). It renders three small
 synthetic frames (64 x 48, float depth in metres of a plane with a box on it, a few holes and
