@@ -14,6 +14,12 @@ pub mod type_names {
     pub const STRUCTURED: &str = "cellflow/Structured";
     /// Structured schema of [`crate::OccupancyGridMsg`].
     pub const OCCUPANCY_GRID: &str = "cellflow/OccupancyGrid";
+    /// Structured schema of [`crate::TrajectoryMsg`].
+    pub const TRAJECTORY: &str = "cellflow/Trajectory";
+    /// Structured schema of [`crate::RobotStateMsg`].
+    pub const ROBOT_STATE: &str = "cellflow/RobotState";
+    /// Structured schema of [`crate::GeometricElementsMsg`].
+    pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one

@@ -11,10 +11,18 @@
 //! [`WireError`], never a panic or an out-of-bounds read; after that, accessors are infallible.
 //!
 //! Every type has a stable name (`cellflow/Image`, ...) that graph files and port specs use.
+//!
+//! Messages that more than one operator family reads live here too, whatever their wire kind:
+//! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/RobotState` and
+//! `cellflow/GeometricElements`, with their decoded values where families share them
+//! ([`Trajectory`]) and the checked field readers they decode with ([`fields`]).
 
+pub mod affordance;
 mod buffer;
 mod camera_info;
 mod clock;
+pub mod fields;
+mod geometric_elements;
 mod image;
 mod kind;
 mod mesh;
@@ -22,14 +30,19 @@ mod occupancy_grid;
 mod point_cloud;
 mod pose;
 mod rgbd_frame;
+mod robot_state;
 mod structured;
 mod text;
 mod tick;
+mod trajectory;
 mod wire;
 
+pub use affordance::AffordanceLabel;
 pub use buffer::{HeapBuffer, MessageBuf, Storage};
 pub use camera_info::{CameraInfo, CameraInfoView, Distortion, Intrinsics};
 pub use clock::monotonic_ns;
+pub use fields::{FieldError, PoseMsg};
+pub use geometric_elements::{ContactMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg};
 pub use image::{Encoding, Image, ImageMeta, ImageRef, ImageView};
 pub use kind::{MessageKind, type_names};
 pub use mesh::{Mesh, MeshView};
@@ -37,7 +50,9 @@ pub use occupancy_grid::OccupancyGridMsg;
 pub use point_cloud::{PointCloud, PointCloudParts, PointCloudView};
 pub use pose::{Pose, PoseMeta, PoseView};
 pub use rgbd_frame::{RgbdFrame, RgbdFrameView};
+pub use robot_state::{MotionState, RobotStateMsg};
 pub use structured::{Structured, StructuredView};
 pub use text::{Text, TextView};
 pub use tick::{Tick, TickView};
+pub use trajectory::{Trajectory, TrajectoryMsg, Waypoint, WaypointMsg};
 pub use wire::{Envelope, MessageLayout, RawMessage, SectionRef, WireError};

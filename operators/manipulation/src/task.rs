@@ -1,4 +1,4 @@
-//! One tool-use motion, end to end: contact pose (`contact_pose`) → approach → movement
+//! One tool-use motion, end to end: contact pose ([`crate::contact`]) → approach → movement
 //! affordance (Algorithm 1 or 2) → retreat, turned from tool poses into TCP poses with the grasp
 //! offset. This is what the `manipulation/trajectory` operator runs per message.
 //!
@@ -10,7 +10,8 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::contact_pose::{self, ContactPose, ContactPoseError, ScrewMode};
+use crate::contact::{self, ContactPose, ContactPoseError, ScrewMode};
+use crate::geometry::message::SceneElements;
 use crate::geometry::{AffordanceLabel, ObjectElements};
 use crate::trajectory::{self, CircleMove, StraightMove, Trajectory, TrajectoryError};
 
@@ -28,6 +29,14 @@ impl Movement {
     /// The thesis' pairing: hammer → straight, screw → circle.
     pub fn for_function(function: AffordanceLabel) -> Movement {
         if function == AffordanceLabel::Screw { Movement::Circle } else { Movement::Straight }
+    }
+
+    pub fn from_name(name: &str) -> Option<Movement> {
+        match name {
+            "straight" => Some(Movement::Straight),
+            "circle" => Some(Movement::Circle),
+            _ => None,
+        }
     }
 }
 
@@ -60,8 +69,8 @@ impl Default for TaskParams {
         TaskParams {
             movement: None,
             screw_mode: ScrewMode::Across,
-            hammer_gap: contact_pose::HAMMER_GAP_M,
-            screw_clearance: contact_pose::SCREW_CLEARANCE_M,
+            hammer_gap: contact::HAMMER_GAP_M,
+            screw_clearance: contact::SCREW_CLEARANCE_M,
             drive_depth: 0.01,
             circle_angle_deg: trajectory::CIRCLE_DEFAULT_ANGLE_DEG,
             speed: 0.1,
@@ -106,8 +115,8 @@ pub fn solve_contact(
     params: &TaskParams,
 ) -> Result<ContactPose, TaskError> {
     match function {
-        AffordanceLabel::Hammer => Ok(contact_pose::hammer(tool, part, params.hammer_gap)?),
-        AffordanceLabel::Screw => Ok(contact_pose::screw(tool, part, params.screw_mode, params.screw_clearance)?),
+        AffordanceLabel::Hammer => Ok(contact::hammer(tool, part, params.hammer_gap)?),
+        AffordanceLabel::Screw => Ok(contact::screw(tool, part, params.screw_mode, params.screw_clearance)?),
         other => Err(TaskError::NotFunctional(other)),
     }
 }
@@ -123,6 +132,20 @@ pub fn plan(
 ) -> Result<PlannedMotion, TaskError> {
     let contact = solve_contact(function, tool, part, params)?;
     plan_from_contact(function, tool, part, contact, world_from_tcp_observed, params)
+}
+
+/// Plans the motion for decoded `cellflow/GeometricElements`: through the contact solved
+/// upstream when the message carries one (`manipulation/contact-pose`), else [`plan`] solves it
+/// with the gaps of `params`.
+pub fn plan_for_elements(elements: &SceneElements, params: &TaskParams) -> Result<PlannedMotion, TaskError> {
+    let SceneElements { function, tool, part, world_from_tcp_observed, contact } = elements;
+    match contact {
+        Some((pre_contact, at_contact)) => {
+            let contact = ContactPose::from_tool_poses(tool, *pre_contact, *at_contact);
+            plan_from_contact(*function, tool, part, contact, world_from_tcp_observed, params)
+        }
+        None => plan(*function, tool, part, world_from_tcp_observed, params),
+    }
 }
 
 /// Plans the motion through a given contact solution (e.g. one `manipulation/contact-pose`
@@ -175,7 +198,7 @@ pub fn plan_from_contact(
     let retreat = trajectory::retreat(&last, &out, params.retreat, params.approach_speed)?;
     let tool_trajectory = approach.then(action).then(retreat);
     let tcp_from_tool = trajectory::tcp_from_tool(world_from_tcp_observed, &observed_tool);
-    Ok(PlannedMotion { contact, tcp_trajectory: tool_trajectory.to_tcp(&tcp_from_tool), tool_trajectory })
+    Ok(PlannedMotion { contact, tcp_trajectory: trajectory::to_tcp(&tool_trajectory, &tcp_from_tool), tool_trajectory })
 }
 
 #[cfg(test)]

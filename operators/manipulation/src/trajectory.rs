@@ -15,7 +15,7 @@
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, Unit, UnitQuaternion, Vector3};
 
-pub mod operator;
+pub use cellflow_api::schemas::{Trajectory, Waypoint};
 
 /// Algorithm 1, line 3: Δs = 5 mm.
 pub const STRAIGHT_STEP_M: f64 = 0.005;
@@ -33,69 +33,25 @@ pub const LINEAR_MAX_ANGULAR_SPEED: f64 = 0.5;
 /// for some inputs). It is 10⁻⁹ of a step: 5 pm.
 const STEP_COUNT_SLACK: f64 = 1e-9;
 
-/// One trajectory waypoint Wᵢ = [pᵢ qᵢ vᵢ] (Algorithms 1 and 2).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Waypoint {
-    /// pᵢ, metres in the trajectory's frame.
-    pub position: Point3<f64>,
-    /// qᵢ, unit quaternion.
-    pub orientation: UnitQuaternion<f64>,
-    /// vᵢ, m/s.
-    pub speed: f64,
-}
-
-impl Waypoint {
-    pub fn pose(&self) -> Isometry3<f64> {
-        Isometry3::from_parts(Translation3::from(self.position.coords), self.orientation)
-    }
-}
-
-/// An ordered list of waypoints, all in one frame. The start pose itself is not a waypoint
-/// (Algorithms 1 and 2 add W₁ … W_N, not p₀).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Trajectory {
-    pub waypoints: Vec<Waypoint>,
-}
-
-impl Trajectory {
-    pub fn len(&self) -> usize {
-        self.waypoints.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.waypoints.is_empty()
-    }
-
-    pub fn last_pose(&self) -> Option<Isometry3<f64>> {
-        self.waypoints.last().map(Waypoint::pose)
-    }
-
-    /// This trajectory followed by `next`.
-    pub fn then(mut self, next: Trajectory) -> Trajectory {
-        self.waypoints.extend(next.waypoints);
-        self
-    }
-
-    /// The same motion as TCP poses: `world_from_tcp = world_from_tool · tcp_from_tool⁻¹`, where
-    /// `tcp_from_tool` is the pose of the held tool in the TCP frame (the grasp offset; see
-    /// [`tcp_from_tool`]). Speeds are kept and from then on read as the TCP's path speed (where
-    /// the tool turns, its contact point and the TCP travel different distances per step).
-    pub fn to_tcp(&self, tcp_from_tool: &Isometry3<f64>) -> Trajectory {
-        let tool_from_tcp = tcp_from_tool.inverse();
-        let waypoints = self
-            .waypoints
-            .iter()
-            .map(|w| {
-                let world_from_tcp = w.pose() * tool_from_tcp;
-                Waypoint {
-                    position: Point3::from(world_from_tcp.translation.vector),
-                    orientation: world_from_tcp.rotation,
-                    speed: w.speed,
-                }
-            })
-            .collect();
-        Trajectory { waypoints }
-    }
+/// The same motion as TCP poses: `world_from_tcp = world_from_tool · tcp_from_tool⁻¹`, where
+/// `tcp_from_tool` is the pose of the held tool in the TCP frame (the grasp offset; see
+/// [`tcp_from_tool`]). Speeds are kept and from then on read as the TCP's path speed (where the
+/// tool turns, its contact point and the TCP travel different distances per step).
+pub fn to_tcp(tool_trajectory: &Trajectory, tcp_from_tool: &Isometry3<f64>) -> Trajectory {
+    let tool_from_tcp = tcp_from_tool.inverse();
+    let waypoints = tool_trajectory
+        .waypoints
+        .iter()
+        .map(|w| {
+            let world_from_tcp = w.pose() * tool_from_tcp;
+            Waypoint {
+                position: Point3::from(world_from_tcp.translation.vector),
+                orientation: world_from_tcp.rotation,
+                speed: w.speed,
+            }
+        })
+        .collect();
+    Trajectory { waypoints }
 }
 
 /// The grasp offset: the pose of the tool in the TCP frame, from the TCP and tool poses in the
@@ -530,7 +486,7 @@ mod tests {
                 speed: 0.3,
             }],
         };
-        let tcp_path = tool_path.to_tcp(&offset);
+        let tcp_path = to_tcp(&tool_path, &offset);
         assert_point(&tcp_path.waypoints[0].position, [0.5, 0.0, 0.3]);
         assert_quat(&tcp_path.waypoints[0].orientation, DOWN);
         assert_eq!(tcp_path.waypoints[0].speed, 0.3);

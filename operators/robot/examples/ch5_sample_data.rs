@@ -1,5 +1,5 @@
 //! Generates the bundled sample of `graphs/ch5_trajectory_demo.yaml`: an affordance-labelled
-//! point cloud (binary PLY, `label` = 100·object + affordance, see `manipulation/geometry`) of a
+//! point cloud (binary PLY, `label` = 100·object + affordance, see `cellflow_schemas::affordance`) of a
 //! hammer held by a UR5 at the simulator's home pose and of a nail standing on a table, sampled
 //! from analytic shapes with exact outward normals. Prints the TCP pose and the tool capsules the
 //! graph needs.
@@ -10,10 +10,9 @@
 
 use std::f64::consts::TAU;
 
-use cellflow_manipulation::geometry::AffordanceLabel;
-use cellflow_manipulation::geometry::operator::{ObjectRole, encode_label};
 use cellflow_robot::kinematics::UR5;
 use cellflow_robot::ur_sim::HOME_JOINTS;
+use cellflow_schemas::affordance::{AffordanceLabel, ObjectRole, encode_label};
 use cellflow_schemas::{PointCloud, PointCloudView};
 use nalgebra::{Point3, Vector3};
 
@@ -150,8 +149,8 @@ fn main() {
     }
     let q = tcp.rotation.coords;
     println!("wrote {} points to {out}", cloud.xyz.len());
-    println!("tcp_observed: {}, {}, {}, {}, {}, {}, {}", p.x, p.y, p.z, q.x, q.y, q.z, q.w);
-    // The tool as capsules in the TCP frame (handle, head), for robot/safety's tool_capsules.
+    println!("tcp_observed: [{}, {}, {}, {}, {}, {}, {}]", p.x, p.y, p.z, q.x, q.y, q.z, q.w);
+    // The tool as capsules in the TCP frame (handle, head), rows of robot/safety's tool_capsules.
     let local = |w: Vector3<f64>| tcp.rotation.inverse() * w;
     let (a, b) =
         (local(Vector3::new(-HANDLE_BACK, 0.0, -HANDLE_DROP)), local(Vector3::new(HANDLE_FRONT, 0.0, -HANDLE_DROP)));
@@ -162,5 +161,5 @@ fn main() {
         local(Vector3::new(head_x, 0.0, -HANDLE_DROP - HEAD_BOTTOM + r)),
     );
     let f = |v: Vector3<f64>| format!("{:.4}, {:.4}, {:.4}", v.x + 0.0, v.y + 0.0, v.z + 0.0);
-    println!("tool_capsules: {}, {}, {HANDLE_RADIUS}; {}, {}, {r}", f(a), f(b), f(c), f(d));
+    println!("tool_capsules: [[{}, {}, {HANDLE_RADIUS}], [{}, {}, {r}]]", f(a), f(b), f(c), f(d));
 }

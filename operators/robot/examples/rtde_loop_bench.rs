@@ -5,10 +5,10 @@
 
 use std::time::{Duration, Instant};
 
-use cellflow_manipulation::trajectory::{Trajectory, Waypoint};
-use cellflow_robot::rotation_vector::isometry_from_ur_pose;
+use cellflow_robot::kinematics::rotation_vector::isometry_from_ur_pose;
 use cellflow_robot::ur_rtde_sink::control_loop::{ControlLoop, SinkConfig};
 use cellflow_robot::ur_sim::{SimClock, SimConfig, UrSim};
+use cellflow_schemas::{Trajectory, Waypoint};
 use nalgebra::{Point3, Vector3};
 
 fn main() {
@@ -58,19 +58,16 @@ fn main() {
         completed += 1;
         // Wait until the loop has taken the command (the state no longer shows the last stop).
         control.wait_until(Duration::from_secs(1), |s| {
-            s.trajectories_completed > before
-                || !matches!(s.motion, cellflow_robot::robot_state::MotionState::Stopped { .. })
+            s.trajectories_completed > before || !matches!(s.motion, cellflow_schemas::MotionState::Stopped { .. })
         });
         let left = Duration::from_secs_f64((seconds - started.elapsed().as_secs_f64()).max(0.0));
         // A trajectory abandoned by a stop rule (stalled data on a loaded machine) is counted and
         // replaced by the next one.
         control.wait_until(left, |s| {
-            s.trajectories_completed >= completed
-                || matches!(s.motion, cellflow_robot::robot_state::MotionState::Stopped { .. })
+            s.trajectories_completed >= completed || matches!(s.motion, cellflow_schemas::MotionState::Stopped { .. })
         });
         let now = control.state();
-        if now.trajectories_completed < completed
-            && matches!(now.motion, cellflow_robot::robot_state::MotionState::Stopped { .. })
+        if now.trajectories_completed < completed && matches!(now.motion, cellflow_schemas::MotionState::Stopped { .. })
         {
             abandoned += 1;
             completed -= 1;

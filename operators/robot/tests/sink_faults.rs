@@ -4,11 +4,11 @@
 
 use std::time::Duration;
 
-use cellflow_manipulation::trajectory::{Trajectory, Waypoint};
-use cellflow_robot::robot_state::{MotionState, RobotStateMsg};
-use cellflow_robot::rotation_vector::isometry_from_ur_pose;
+use cellflow_robot::kinematics::rotation_vector::isometry_from_ur_pose;
 use cellflow_robot::ur_rtde_sink::control_loop::{ControlLoop, SinkConfig};
 use cellflow_robot::ur_sim::{Fault, SimClock, SimConfig, UrSim};
+use cellflow_schemas::{MotionState, RobotStateMsg};
+use cellflow_schemas::{Trajectory, Waypoint};
 use nalgebra::{Point3, Vector3};
 
 const WAIT: Duration = Duration::from_secs(15);

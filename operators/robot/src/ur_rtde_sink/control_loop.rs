@@ -20,16 +20,16 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use cellflow_manipulation::trajectory::Trajectory;
+use cellflow_schemas::Trajectory;
 
 use crate::cycle_clock::CycleClock;
-use crate::robot_state::{MotionState, RobotStateMsg};
-use crate::rotation_vector::{isometry_from_ur_pose, ur_pose_from_isometry};
+use crate::kinematics::rotation_vector::{isometry_from_ur_pose, ur_pose_from_isometry};
 use crate::rtde::client::{ClientError, RtdeClient};
 use crate::rtde::recipe::{Recipe, Value};
 use crate::ur_rtde_sink::control_program::{ProgramParams, control_program, mode};
 use crate::ur_rtde_sink::setpoint_stream::{SetpointStream, StreamLimits};
 use crate::ur_sim::controller::{runtime_state, safety_bits};
+use cellflow_schemas::{MotionState, RobotStateMsg};
 
 /// Everything the control loop needs.
 #[derive(Clone, Debug)]

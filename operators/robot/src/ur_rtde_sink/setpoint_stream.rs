@@ -16,7 +16,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::safety::STOP_CORNER_DEG;
-use cellflow_manipulation::trajectory::Trajectory;
+use cellflow_schemas::Trajectory;
 
 /// Limits the stream respects.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -215,7 +215,7 @@ impl SetpointStream {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cellflow_manipulation::trajectory::Waypoint;
+    use cellflow_schemas::Waypoint;
     use nalgebra::Point3;
 
     fn wp(x: f64, y: f64, z: f64, speed: f64) -> Waypoint {

@@ -10,8 +10,10 @@
 
 use std::collections::{HashMap, VecDeque};
 
+use cellflow_schemas::{MotionState, RobotStateMsg};
+
+use crate::kinematics::rotation_vector::{isometry_from_ur_pose, ur_pose_from_isometry};
 use crate::kinematics::{ArmModel, Joints};
-use crate::rotation_vector::{isometry_from_ur_pose, ur_pose_from_isometry};
 use crate::rtde::protocol::ControlVersion;
 use crate::rtde::recipe::Value;
 use crate::rtde::variables::{REGISTER_COUNT, Register, output_type};
@@ -167,6 +169,12 @@ impl Controller {
     pub fn log_total(&self) -> u64 {
         self.log_total
     }
+    /// The lines logged after the first `seen` of [`Controller::log_total`], as far as they are
+    /// still kept.
+    pub fn log_lines_after(&self, seen: u64) -> Vec<String> {
+        let fresh = usize::try_from(self.log_total.saturating_sub(seen)).unwrap_or(usize::MAX);
+        self.log.iter().skip(self.log.len().saturating_sub(fresh)).cloned().collect()
+    }
     pub fn take_texts(&mut self) -> Vec<String> {
         std::mem::take(&mut self.pending_texts)
     }
@@ -192,6 +200,31 @@ impl Controller {
             bits |= safety_bits::ROBOT_EMERGENCY_STOPPED | safety_bits::EMERGENCY_STOPPED;
         }
         if bits == 0 { safety_bits::NORMAL_MODE } else { bits }
+    }
+
+    /// The simulated arm as a `cellflow/RobotState`; it is the controller, so always connected.
+    pub fn robot_state(&self) -> RobotStateMsg {
+        let safety = self.safety_status_bits();
+        let running = self.is_program_running();
+        RobotStateMsg {
+            controller_time: self.time(),
+            connected: true,
+            program_running: running,
+            joints: self.joints(),
+            joint_speeds: self.joint_speeds(),
+            tcp_pose: self.tcp_pose(),
+            safety_status_bits: safety,
+            robot_status_bits: self.robot_status_bits(),
+            runtime_state: if running { runtime_state::PLAYING } else { runtime_state::STOPPED },
+            protective_stop: safety & safety_bits::PROTECTIVE_STOPPED != 0,
+            emergency_stop: safety & safety_bits::EMERGENCY_STOPPED != 0,
+            motion: if self.qd.iter().any(|v| *v != 0.0) {
+                MotionState::Moving { waypoint: 0, of: 0 }
+            } else {
+                MotionState::Idle
+            },
+            ..RobotStateMsg::default()
+        }
     }
 
     fn robot_status_bits(&self) -> u32 {
@@ -248,8 +281,9 @@ impl Controller {
         let before: Joints = std::array::from_fn(|i| self.q[i] - self.qd[i] * self.period);
         let before = self.model.forward(&before);
         let v = (now.translation.vector - before.translation.vector) / self.period;
-        let w = crate::rotation_vector::rotation_vector_from_quaternion(&(now.rotation * before.rotation.inverse()))
-            / self.period;
+        let w = crate::kinematics::rotation_vector::rotation_vector_from_quaternion(
+            &(now.rotation * before.rotation.inverse()),
+        ) / self.period;
         [v.x, v.y, v.z, w.x, w.y, w.z]
     }
 
@@ -276,7 +310,7 @@ impl Controller {
     pub fn start_program(&mut self, shape: ProgramShape) {
         self.end_program(None);
         if self.protective_stop || self.emergency_stop {
-            self.note("ur-sim: program not started: the robot is in a safety stop".into());
+            self.note("program not started: the robot is in a safety stop".into());
             return;
         }
         self.out_int = [0; REGISTER_COUNT];
@@ -297,7 +331,7 @@ impl Controller {
                 Program::UrRtde(UrRtdeState { off: register_offset, executing: false, blocking: false })
             }
         };
-        self.note(format!("ur-sim: program {} started", self.program_name));
+        self.note(format!("program {} started", self.program_name));
         self.program = Some(program);
     }
 
@@ -305,8 +339,8 @@ impl Controller {
     pub fn end_program(&mut self, reason: Option<&str>) {
         if self.program.take().is_some() {
             let line = match reason {
-                Some(r) => format!("ur-sim: program {} stopped: {r}", self.program_name),
-                None => format!("ur-sim: program {} stopped", self.program_name),
+                Some(r) => format!("program {} stopped: {r}", self.program_name),
+                None => format!("program {} stopped", self.program_name),
             };
             self.note(line);
         }
@@ -444,7 +478,7 @@ impl Controller {
                 } else if !s.executing {
                     s.executing = true;
                     if cmd == 255 {
-                        self.note("ur-sim: rtde_control: Received stop script!".into());
+                        self.note("rtde_control: Received stop script!".into());
                         return Ok(false);
                     }
                     self.ur_rtde_command(s, cmd)?;
@@ -498,7 +532,7 @@ impl Controller {
                     return Err(format!("rtde_set_watchdog: frequency {min_hz}"));
                 }
                 let variable = format!("input_int_register_{off}");
-                self.note(format!("ur-sim: rtde_set_watchdog({variable}, {min_hz}, stop)"));
+                self.note(format!("rtde_set_watchdog({variable}, {min_hz}, stop)"));
                 self.watchdog = Some(Watchdog { variable, min_hz, last_update: self.time() });
             }
             other => return Err(format!("ur_rtde command {other} is not emulated by ur-sim")),

@@ -201,7 +201,7 @@ impl UrSim {
                 if let Some(p) = priority
                     && let Err(e) = crate::cycle_clock::set_realtime_priority(p)
                 {
-                    lock(&s.controller).note(format!("ur-sim: real-time priority {p} refused ({e})"));
+                    lock(&s.controller).note(format!("real-time priority {p} refused ({e})"));
                 }
                 run_clock(&s)
             })?);

@@ -33,7 +33,7 @@ pub(crate) fn serve(shared: Arc<Shared>, mut stream: TcpStream) {
             let mut c = lock(&shared.controller);
             match ProgramShape::recognise(program) {
                 Ok(shape) => c.start_program(shape),
-                Err(e) => c.note(format!("ur-sim: script refused: {e}")),
+                Err(e) => c.note(format!("script refused: {e}")),
             }
         }
         if !programs.is_empty() {
@@ -41,8 +41,7 @@ pub(crate) fn serve(shared: Arc<Shared>, mut stream: TcpStream) {
         }
         pending = rest.as_bytes().to_vec();
         if pending.len() > MAX_SCRIPT_BYTES {
-            lock(&shared.controller)
-                .note(format!("ur-sim: script over {MAX_SCRIPT_BYTES} bytes without an end; dropped"));
+            lock(&shared.controller).note(format!("script over {MAX_SCRIPT_BYTES} bytes without an end; dropped"));
             return;
         }
     }

@@ -11,7 +11,10 @@
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Unit, Vector3};
 
-pub mod operator;
+pub use cellflow_api::schemas::AffordanceLabel;
+
+pub mod labelled_cloud;
+pub mod message;
 
 /// Below this variance (m², i.e. a spread of 0.1 µm) a point set is treated as one point.
 const MIN_SPREAD_M2: f64 = 1e-14;
@@ -23,56 +26,6 @@ const COLLINEAR_RATIO: f64 = 1e-6;
 const AXIS_SEPARATION: f64 = 1e-6;
 /// Spherical 2-means on normals converges in a handful of rounds; this bounds a pathological case.
 const MAX_CLUSTER_ROUNDS: usize = 64;
-
-/// Affordance classes of the thesis' JTPA model (§5.3.1): `none`, `grasp`, `hammer`, `screw`.
-/// The numeric index is the per-point label stored in a `cellflow/PointCloud`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum AffordanceLabel {
-    None,
-    Grasp,
-    Hammer,
-    Screw,
-}
-
-impl AffordanceLabel {
-    pub const ALL: [AffordanceLabel; 4] =
-        [AffordanceLabel::None, AffordanceLabel::Grasp, AffordanceLabel::Hammer, AffordanceLabel::Screw];
-
-    /// The label index in point cloud messages (0 none, 1 grasp, 2 hammer, 3 screw).
-    pub fn index(self) -> u16 {
-        match self {
-            AffordanceLabel::None => 0,
-            AffordanceLabel::Grasp => 1,
-            AffordanceLabel::Hammer => 2,
-            AffordanceLabel::Screw => 3,
-        }
-    }
-
-    pub fn from_index(index: u16) -> Option<AffordanceLabel> {
-        AffordanceLabel::ALL.into_iter().find(|l| l.index() == index)
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            AffordanceLabel::None => "none",
-            AffordanceLabel::Grasp => "grasp",
-            AffordanceLabel::Hammer => "hammer",
-            AffordanceLabel::Screw => "screw",
-        }
-    }
-
-    /// Functional affordances (the ones with contact faces), as opposed to `grasp` and `none`.
-    pub fn is_functional(self) -> bool {
-        matches!(self, AffordanceLabel::Hammer | AffordanceLabel::Screw)
-    }
-}
-
-impl std::fmt::Display for AffordanceLabel {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
 
 /// Why an [`AffordanceCloud`] could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -702,13 +655,5 @@ mod tests {
         let line = grid([0.0; 3], [0.01, 0.0, 0.0], [0.0; 3], 10, 1);
         let err = AffordanceCloud::estimate_normals(line, vec![Plain; 10], 4).unwrap_err();
         assert!(matches!(err, CloudError::DegenerateNeighbourhood { .. }), "{err}");
-    }
-
-    #[test]
-    fn labels_round_trip_through_their_index() {
-        for label in AffordanceLabel::ALL {
-            assert_eq!(AffordanceLabel::from_index(label.index()), Some(label));
-        }
-        assert_eq!(AffordanceLabel::from_index(4), None);
     }
 }

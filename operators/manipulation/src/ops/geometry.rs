@@ -1,57 +1,26 @@
 //! `manipulation/geometry`: an affordance-labelled point cloud in, the key geometric elements of
-//! the tool and the part out (one `cellflow/GeometricElements` per cloud).
+//! the tool and the part out (one `cellflow/GeometricElements` per cloud); the algorithm is
+//! [`crate::geometry::labelled_cloud`].
 //!
-//! Label encoding. One `cellflow/PointCloud` carries both objects: the per-point label is
-//! `100 · object + affordance`, object 0 the held tool and 1 the part, affordance the
-//! [`AffordanceLabel::index`] (0 none, 1 grasp, 2 hammer, 3 screw). So tool points are labelled
-//! 0–3 and part points 100–103. One cloud keeps the two objects in one frame and one time stamp
-//! (one camera view, one replayed file), which two inputs would have to pair up again.
-//!
-//! Normals come from the cloud when it has them, else they are estimated per object by local
-//! PCA over `normal_k` neighbours. The cloud must be in the world frame, the frame of
-//! `tcp_observed` (the TCP pose when the cloud was taken, which fixes the grasp offset).
+//! One `cellflow/PointCloud` carries both objects: the per-point label is
+//! `100 · object + affordance` ([`cellflow_api::schemas::affordance`]). Normals come from the
+//! cloud when it has them, else they are estimated per object by local PCA over `normal_k`
+//! neighbours. The cloud must be in the world frame, the frame of `tcp_observed` (the TCP pose
+//! when the cloud was taken, which fixes the grasp offset).
 
-use cellflow_api::schemas::{PointCloudView, Structured};
+use cellflow_api::schemas::{GeometricElementsMsg, PointCloudView, PoseMsg, Structured, type_names};
 use cellflow_api::{
-    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec, ParamType,
-    Params, PortSpec, PortType,
+    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType, Params,
+    PortSpec, PortType, PoseConvention,
 };
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 
-use super::{AffordanceCloud, AffordanceLabel, GeometryOptions, ObjectElements};
-use crate::messages::{GeometricElementsMsg, ObjectElementsMsg, PoseMsg, schema_names};
-
-/// Part labels are `PART_LABEL_OFFSET + affordance`; tool labels are the affordance itself.
-pub const PART_LABEL_OFFSET: u16 = 100;
-
-/// The two objects of one labelled cloud.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ObjectRole {
-    Tool,
-    Part,
-}
-
-/// Decodes one per-point label; `None` for a label outside the encoding.
-pub fn decode_label(label: u16) -> Option<(ObjectRole, AffordanceLabel)> {
-    let role = match label / PART_LABEL_OFFSET {
-        0 => ObjectRole::Tool,
-        1 => ObjectRole::Part,
-        _ => return None,
-    };
-    Some((role, AffordanceLabel::from_index(label % PART_LABEL_OFFSET)?))
-}
-
-/// The label of an `affordance` point of `role`.
-pub fn encode_label(role: ObjectRole, affordance: AffordanceLabel) -> u16 {
-    match role {
-        ObjectRole::Tool => affordance.index(),
-        ObjectRole::Part => PART_LABEL_OFFSET + affordance.index(),
-    }
-}
+use super::invalid;
+use crate::geometry::labelled_cloud::{LabelledCloudOptions, LabelledPoints, tool_and_part_elements};
+use crate::geometry::{AffordanceLabel, GeometryOptions};
 
 pub struct GeometryOperator {
-    options: GeometryOptions,
-    normal_k: usize,
+    options: LabelledCloudOptions,
     world_from_tcp_observed: Isometry3<f64>,
 }
 
@@ -64,12 +33,12 @@ impl Operator for GeometryOperator {
         )
         .input(PortSpec::new(
             "cloud",
-            PortType::Named("cellflow/PointCloud"),
+            PortType::Named(type_names::POINT_CLOUD),
             "world frame; label = 100·object (0 tool, 1 part) + affordance (0 none, 1 grasp, 2 hammer, 3 screw)",
         ))
         .output(PortSpec::new(
             "elements",
-            PortType::Named(schema_names::GEOMETRIC_ELEMENTS),
+            PortType::Named(type_names::GEOMETRIC_ELEMENTS),
             "tool and part elements",
         ))
         .param(ParamSpec::with_default(
@@ -98,114 +67,53 @@ impl Operator for GeometryOperator {
         ))
         .param(ParamSpec::with_default(
             "tcp_observed",
-            ParamType::String,
-            "0, 0, 0, 0, 0, 0, 1",
-            "TCP pose (world) when the cloud was taken: x, y, z (m), qx, qy, qz, qw",
+            ParamType::Pose(PoseConvention::XyzQuaternion),
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            "TCP pose (world) when the cloud was taken: [x, y, z, qx, qy, qz, qw] (m, unit quaternion)",
         ))
     }
 
     fn new(params: &Params, _ctx: &InitContext) -> Result<GeometryOperator, OperatorError> {
-        let function = match params.str("function")? {
-            "hammer" => AffordanceLabel::Hammer,
-            "screw" => AffordanceLabel::Screw,
-            other => return Err(invalid("function", format!("`{other}` is not hammer or screw"))),
-        };
-        let mut options = GeometryOptions::new(function);
-        options.face_angle_threshold = params.f64("face_angle_deg")?.to_radians();
-        options.min_face_points = params.i64("min_face_points")?.max(3) as usize;
+        let function = params.str("function")?;
+        let function = AffordanceLabel::from_name(function)
+            .filter(|f| f.is_functional())
+            .ok_or_else(|| invalid("function", format!("`{function}` is not hammer or screw")))?;
+        let mut geometry = GeometryOptions::new(function);
+        geometry.face_angle_threshold = params.f64("face_angle_deg")?.to_radians();
+        geometry.min_face_points = params.i64("min_face_points")?.max(3) as usize;
+        let [x, y, z, qx, qy, qz, qw] = params.f64_array::<7>("tcp_observed")?;
+        let tcp_observed = PoseMsg { translation: [x, y, z], rotation_xyzw: [qx, qy, qz, qw] };
         Ok(GeometryOperator {
-            options,
-            normal_k: params.i64("normal_k")?.max(3) as usize,
-            world_from_tcp_observed: pose_param(params, "tcp_observed")?,
+            options: LabelledCloudOptions { geometry, normal_k: params.i64("normal_k")?.max(3) as usize },
+            world_from_tcp_observed: tcp_observed
+                .to_isometry("tcp_observed")
+                .map_err(|e| invalid("tcp_observed", e.to_string()))?,
         })
     }
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let cloud = PointCloudView::parse(input.message)?;
-        let msg = self.elements(&cloud)?;
-        out.send("elements", Structured::encode(schema_names::GEOMETRIC_ELEMENTS, &msg, cloud.timestamp_ns)?)?;
-        Ok(())
-    }
-}
-
-impl GeometryOperator {
-    /// The elements of both objects of `cloud`, or an error naming the object and the element.
-    pub fn elements(&self, cloud: &PointCloudView<'_>) -> Result<GeometricElementsMsg, OperatorError> {
-        let labels =
-            cloud.label.ok_or_else(|| OperatorError::BadInput("the cloud has no per-point labels".to_string()))?;
-        let mut split = [ObjectPoints::default(), ObjectPoints::default()];
-        for (index, &label) in labels.iter().enumerate() {
-            let (role, affordance) = decode_label(label).ok_or_else(|| {
-                OperatorError::BadInput(format!(
-                    "point {index} has label {label}, which is neither a tool label (0-3) nor a part label (100-103)"
-                ))
-            })?;
-            let object = &mut split[usize::from(role == ObjectRole::Part)];
-            let [x, y, z] = cloud.xyz[index];
-            object.points.push(Point3::new(f64::from(x), f64::from(y), f64::from(z)));
-            if let Some(normals) = cloud.normal {
-                let [x, y, z] = normals[index];
-                object.normals.push(Vector3::new(f64::from(x), f64::from(y), f64::from(z)));
-            }
-            object.labels.push(affordance);
-        }
-        let [tool, part] = split;
-        let tool = self.extract(tool, cloud.normal.is_some(), "tool")?;
-        let part = self.extract(part, cloud.normal.is_some(), "part")?;
-        Ok(GeometricElementsMsg {
-            function: self.options.function,
-            tool: ObjectElementsMsg::from_elements(&tool),
-            part: ObjectElementsMsg::from_elements(&part),
+        let points = LabelledPoints { xyz: cloud.xyz, normal: cloud.normal, label: cloud.label };
+        let (tool, part) =
+            tool_and_part_elements(&points, &self.options).map_err(|e| OperatorError::BadInput(e.to_string()))?;
+        let msg = GeometricElementsMsg {
+            function: self.options.geometry.function,
+            tool: tool.to_msg(),
+            part: part.to_msg(),
             world_from_tcp_observed: PoseMsg::from_isometry(&self.world_from_tcp_observed),
             contact: None,
-        })
+        };
+        out.send("elements", Structured::encode(type_names::GEOMETRIC_ELEMENTS, &msg, cloud.timestamp_ns)?)?;
+        Ok(())
     }
-
-    fn extract(&self, object: ObjectPoints, has_normals: bool, what: &str) -> Result<ObjectElements, OperatorError> {
-        let bad = |e: &dyn std::fmt::Display| OperatorError::BadInput(format!("{what}: {e}"));
-        if object.points.is_empty() {
-            return Err(OperatorError::BadInput(format!("the cloud has no {what} points")));
-        }
-        let cloud = if has_normals {
-            AffordanceCloud::with_normals(object.points, object.normals, object.labels)
-        } else {
-            AffordanceCloud::estimate_normals(object.points, object.labels, self.normal_k)
-        }
-        .map_err(|e| bad(&e))?;
-        ObjectElements::extract(&cloud, &self.options).map_err(|e| bad(&e))
-    }
-}
-
-#[derive(Default)]
-struct ObjectPoints {
-    points: Vec<Point3<f64>>,
-    normals: Vec<Vector3<f64>>,
-    labels: Vec<AffordanceLabel>,
-}
-
-/// A pose parameter `x, y, z, qx, qy, qz, qw` (quaternion normalised, not zero).
-pub(crate) fn pose_param(params: &Params, name: &str) -> Result<Isometry3<f64>, OperatorError> {
-    let text = params.str(name)?;
-    let values: Option<Vec<f64>> =
-        text.split(',').map(|s| s.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect();
-    let Some([x, y, z, qx, qy, qz, qw]) = values.and_then(|v| <[f64; 7]>::try_from(v).ok()) else {
-        return Err(invalid(name, format!("`{text}` is not seven numbers x, y, z, qx, qy, qz, qw")));
-    };
-    let q = Quaternion::new(qw, qx, qy, qz);
-    if q.norm() < 1e-9 {
-        return Err(invalid(name, "the quaternion is zero".to_string()));
-    }
-    Ok(Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_quaternion(q)))
-}
-
-pub(crate) fn invalid(name: &str, reason: String) -> OperatorError {
-    OperatorError::Param(ParamError::Invalid { name: name.to_string(), reason })
 }
 
 #[cfg(test)]
 mod tests {
     use cellflow_api::harness::RecordingEmitter;
+    use cellflow_api::schemas::affordance::{ObjectRole, PART_LABEL_OFFSET, encode_label};
     use cellflow_api::schemas::{PointCloud, StructuredView};
+    use nalgebra::Vector3;
 
     use super::*;
 
@@ -251,7 +159,7 @@ mod tests {
         assert_eq!(rec.sent.len(), 1);
         let view = StructuredView::parse(&rec.sent[0].1).unwrap();
         assert_eq!(view.timestamp_ns, 9);
-        Ok(view.decode(schema_names::GEOMETRIC_ELEMENTS).unwrap())
+        Ok(view.decode(type_names::GEOMETRIC_ELEMENTS).unwrap())
     }
 
     #[test]
@@ -315,18 +223,17 @@ mod tests {
     }
 
     #[test]
-    fn labels_round_trip_and_poses_parse() {
-        for role in [ObjectRole::Tool, ObjectRole::Part] {
-            for a in AffordanceLabel::ALL {
-                assert_eq!(decode_label(encode_label(role, a)), Some((role, a)));
-            }
-        }
-        assert_eq!(decode_label(4), None);
-        assert_eq!(decode_label(200), None);
+    fn the_observed_tcp_is_a_typed_pose() {
         let spec = GeometryOperator::spec();
-        let bad = spec.default_params().with("tcp_observed", "1, 2, 3");
-        assert!(GeometryOperator::new(&bad, &InitContext::new("g")).is_err());
-        let zero = spec.default_params().with("tcp_observed", "1, 2, 3, 0, 0, 0, 0");
-        assert!(GeometryOperator::new(&zero, &InitContext::new("g")).is_err());
+        let at = |pose: &[f64]| spec.default_params().with("tcp_observed", pose.to_vec());
+        let op = GeometryOperator::new(&at(&[0.1, 0.2, 0.3, 0.0, 0.0, 1.0, 0.0]), &InitContext::new("g")).unwrap();
+        assert!((op.world_from_tcp_observed.translation.vector - Vector3::new(0.1, 0.2, 0.3)).norm() < 1e-15);
+        assert!((op.world_from_tcp_observed.rotation.angle() - std::f64::consts::PI).abs() < 1e-12);
+        let err = GeometryOperator::new(&at(&[1.0, 2.0, 3.0]), &InitContext::new("g")).err().unwrap();
+        assert!(err.to_string().contains("3 numbers, expected 7"), "{err}");
+        let err = GeometryOperator::new(&at(&[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0]), &InitContext::new("g")).err();
+        assert!(err.unwrap().to_string().contains("tcp_observed.rotation_xyzw"));
+        let text = spec.default_params().with("tcp_observed", "0, 0, 0, 0, 0, 0, 1");
+        assert!(GeometryOperator::new(&text, &InitContext::new("g")).is_err(), "a comma string is not a pose");
     }
 }

@@ -1,18 +1,19 @@
 //! `manipulation/trajectory`: geometric elements in, TCP trajectory out. A thin wrapper over
-//! [`crate::task::plan`]: each `cellflow/GeometricElements` message gives one
+//! [`crate::task::plan_for_elements`]: each `cellflow/GeometricElements` message gives one
 //! `cellflow/Trajectory` (world frame, TCP poses), or an error naming what was wrong with it.
 //! When the message carries a contact solution (from `manipulation/contact-pose`), the motion
 //! goes through it; otherwise this node solves the contact itself with its own gap parameters.
 
-use cellflow_api::schemas::{Structured, StructuredView};
+use cellflow_api::schemas::{GeometricElementsMsg, Structured, StructuredView, TrajectoryMsg, type_names};
 use cellflow_api::{
-    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec, ParamType,
-    Params, PortSpec, PortType,
+    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType, Params,
+    PortSpec, PortType,
 };
 
-use crate::contact_pose::{ContactPose, ScrewMode};
-use crate::messages::{GeometricElementsMsg, TrajectoryMsg, schema_names};
-use crate::task::{Movement, TaskParams, plan, plan_from_contact};
+use super::invalid;
+use crate::contact::ScrewMode;
+use crate::geometry::message::SceneElements;
+use crate::task::{Movement, TaskParams, plan_for_elements};
 
 pub struct TrajectoryOperator {
     params: TaskParams,
@@ -28,8 +29,8 @@ impl Operator for TrajectoryOperator {
             OperatorKind::Transform,
             "Contact pose and task-aware trajectory (thesis Algorithms 1 and 2) from tool and part geometric elements",
         )
-        .input(PortSpec::new("elements", PortType::Named(schema_names::GEOMETRIC_ELEMENTS), "tool and part elements"))
-        .output(PortSpec::new("trajectory", PortType::Named(schema_names::TRAJECTORY), "TCP waypoints, world frame"))
+        .input(PortSpec::new("elements", PortType::Named(type_names::GEOMETRIC_ELEMENTS), "tool and part elements"))
+        .output(PortSpec::new("trajectory", PortType::Named(type_names::TRAJECTORY), "TCP waypoints, world frame"))
         .param(ParamSpec::with_default(
             "movement",
             ParamType::Choice(&["auto", "straight", "circle"]),
@@ -38,7 +39,7 @@ impl Operator for TrajectoryOperator {
         ))
         .param(ParamSpec::with_default(
             "screw_mode",
-            ParamType::Choice(&["across", "along"]),
+            ParamType::Choice(&ScrewMode::NAMES),
             "across",
             "screwing: tool plane across the part axis (spanner) or tool axis along it (screwdriver)",
         ))
@@ -60,15 +61,14 @@ impl Operator for TrajectoryOperator {
     fn new(params: &Params, _ctx: &InitContext) -> Result<TrajectoryOperator, OperatorError> {
         let movement = match params.str("movement")? {
             "auto" => None,
-            "straight" => Some(Movement::Straight),
-            "circle" => Some(Movement::Circle),
-            other => return Err(invalid("movement", format!("`{other}` is not auto, straight or circle"))),
+            name => Some(
+                Movement::from_name(name)
+                    .ok_or_else(|| invalid("movement", format!("`{name}` is not auto, straight or circle")))?,
+            ),
         };
-        let screw_mode = match params.str("screw_mode")? {
-            "across" => ScrewMode::Across,
-            "along" => ScrewMode::Along,
-            other => return Err(invalid("screw_mode", format!("`{other}` is not across or along"))),
-        };
+        let screw_mode = params.str("screw_mode")?;
+        let screw_mode = ScrewMode::from_name(screw_mode)
+            .ok_or_else(|| invalid("screw_mode", format!("`{screw_mode}` is not across or along")))?;
         Ok(TrajectoryOperator {
             params: TaskParams {
                 movement,
@@ -87,31 +87,14 @@ impl Operator for TrajectoryOperator {
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = StructuredView::parse(input.message)?;
-        let msg: GeometricElementsMsg = view.decode(schema_names::GEOMETRIC_ELEMENTS)?;
+        let msg: GeometricElementsMsg = view.decode(type_names::GEOMETRIC_ELEMENTS)?;
         let bad = |e: &dyn std::fmt::Display| OperatorError::BadInput(format!("geometric elements: {e}"));
-        let tool = msg.tool.to_elements(msg.function, "tool").map_err(|e| bad(&e))?;
-        let part = msg.part.to_elements(msg.function, "part").map_err(|e| bad(&e))?;
-        let world_from_tcp = msg.world_from_tcp_observed.to_isometry("world_from_tcp_observed").map_err(|e| bad(&e))?;
-        // A contact solved upstream (`manipulation/contact-pose`) is used as given; without one,
-        // the same solver runs here.
-        let motion = match &msg.contact {
-            Some(c) => {
-                let pre = c.tool_pre_contact.to_isometry("contact.tool_pre_contact").map_err(|e| bad(&e))?;
-                let at = c.tool_contact.to_isometry("contact.tool_contact").map_err(|e| bad(&e))?;
-                let contact = ContactPose::from_tool_poses(&tool, pre, at);
-                plan_from_contact(msg.function, &tool, &part, contact, &world_from_tcp, &self.params)
-            }
-            None => plan(msg.function, &tool, &part, &world_from_tcp, &self.params),
-        }
-        .map_err(|e| bad(&e))?;
+        let elements = SceneElements::from_msg(&msg).map_err(|e| bad(&e))?;
+        let motion = plan_for_elements(&elements, &self.params).map_err(|e| bad(&e))?;
         let reply = TrajectoryMsg::from_trajectory("world", &motion.tcp_trajectory);
-        out.send("trajectory", Structured::encode(schema_names::TRAJECTORY, &reply, view.timestamp_ns)?)?;
+        out.send("trajectory", Structured::encode(type_names::TRAJECTORY, &reply, view.timestamp_ns)?)?;
         Ok(())
     }
-}
-
-fn invalid(name: &str, reason: String) -> OperatorError {
-    OperatorError::Param(ParamError::Invalid { name: name.to_string(), reason })
 }
 
 #[cfg(test)]
@@ -121,7 +104,7 @@ mod tests {
 
     use super::*;
     use crate::geometry::AffordanceLabel;
-    use crate::messages::test_elements;
+    use crate::geometry::message::test_elements;
 
     fn elements(tool_normal: [f64; 3]) -> MessageBuf {
         test_elements(AffordanceLabel::Hammer, tool_normal)
@@ -142,7 +125,7 @@ mod tests {
         assert_eq!(recorder.sent.len(), 1);
         let view = StructuredView::parse(&recorder.sent[0].1).unwrap();
         assert_eq!(view.timestamp_ns, 42);
-        let t: TrajectoryMsg = view.decode(schema_names::TRAJECTORY).unwrap();
+        let t: TrajectoryMsg = view.decode(type_names::TRAJECTORY).unwrap();
         assert_eq!(t.frame_id, "world");
         assert!(t.waypoints.len() > 20);
         assert!(t.joints.is_none());

@@ -169,4 +169,22 @@ mod tests {
         let err = isometry_from_ur_pose(&[0.0, 0.0, 0.0, 0.0, f64::NAN, 0.0]).unwrap_err();
         assert!(matches!(err, UrPoseError::NonFinite { index: 4, name: "ry", .. }));
     }
+
+    #[test]
+    fn half_turn_orientations_reach_urscript_as_rotation_vectors_of_length_pi() {
+        // Tool pointing down: 180° about x, the most common TCP orientation of all.
+        for axis in [Vector3::x_axis(), Vector3::y_axis(), nalgebra::Unit::new_normalize(Vector3::new(1.0, 1.0, 0.0))] {
+            let q = UnitQuaternion::from_axis_angle(&axis, PI);
+            let pose = ur_pose_from_isometry(&Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), q));
+            let r = Vector3::new(pose[3], pose[4], pose[5]);
+            assert!((r.norm() - PI).abs() < 1e-12, "{r}");
+            assert!((r.normalize().dot(&axis).abs() - 1.0).abs() < 1e-12);
+            let back = isometry_from_ur_pose(&pose).unwrap();
+            assert!(back.rotation.angle_to(&q) < 1e-12);
+            // A hair past 180° (w < 0) comes back as the short rotation, not 2π − ε.
+            let past = UnitQuaternion::from_axis_angle(&axis, PI + 1e-9);
+            let p = ur_pose_from_isometry(&Isometry3::from_parts(Translation3::identity(), past));
+            assert!(Vector3::new(p[3], p[4], p[5]).norm() <= PI + 1e-12);
+        }
+    }
 }

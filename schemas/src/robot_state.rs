@@ -1,10 +1,8 @@
 //! `cellflow/RobotState`: what an arm driver knows about the arm, as a JSON payload of
-//! `cellflow/Structured` (published by `robot/ur-rtde` and `robot/ur-sim`).
+//! `cellflow/Structured` (published by `robot/ur-rtde` and `robot/ur-sim`, read by the safety
+//! gate and by whoever records or plans from the arm's state).
 
 use serde::{Deserialize, Serialize};
-
-/// Schema name of [`RobotStateMsg`].
-pub const ROBOT_STATE_SCHEMA: &str = "cellflow/RobotState";
 
 /// What the driver is doing with motion commands.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -19,6 +17,7 @@ pub enum MotionState {
     Stopped { reason: String },
 }
 
+/// `cellflow/RobotState` on the wire. Joint values are radians (base to wrist 3), speeds rad/s.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RobotStateMsg {
     /// Controller time of the data (s), or 0 when never connected.

@@ -1,30 +1,30 @@
-//! `robot/safety`: the gate as an operator. A trajectory that passes is forwarded on `accepted`
-//! with its joint path attached; a refused one is an error naming the waypoint and the reason
-//! (the engine reports it with the node id), and nothing is forwarded.
+//! `robot/safety`: the gate ([`crate::safety`]) as an operator. A trajectory that passes is
+//! forwarded on `accepted` with its joint path attached; a refused one is an error naming the
+//! waypoint and the reason (the engine reports it with the node id), and nothing is forwarded.
 //!
 //! Start configuration. The first waypoint is checked against the joints the arm starts from:
 //! the latest `cellflow/RobotState` on the optional `state` input when a connected driver or
 //! simulator has published one, else the `start_joints` parameter.
 //!
 //! Collision. With a `scene` file the gate also checks the arm links and the held tool
-//! (`tool_capsules`, in the TCP frame) against the scene's obstacles ([`crate::collision`]). The
-//! scene is in the trajectory's (world) frame; `base_from_world` places the robot in it.
+//! (`tool_capsules`, in the TCP frame) against the scene's obstacles
+//! ([`crate::safety::collision`]). The scene is in the trajectory's (world) frame;
+//! `base_from_world` places the robot in it.
 
-use cellflow_api::schemas::{Structured, StructuredView};
-use cellflow_api::{
-    InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec, ParamType,
-    Params, PortSpec, PortType, QueuePolicy,
-};
-use cellflow_manipulation::messages::{TrajectoryMsg, schema_names};
+use std::f64::consts::TAU;
 use std::sync::Arc;
 
-use nalgebra::Point3;
+use cellflow_api::schemas::{RobotStateMsg, Structured, StructuredView, TrajectoryMsg, type_names};
+use cellflow_api::{
+    InitContext, Input, ListLen, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
+    ParamType, Params, PortSpec, PortType, PoseConvention, QueuePolicy,
+};
+use nalgebra::{Isometry3, Point3};
 
-use super::{SafetyGate, SafetyLimits, WorkspaceBox};
-use crate::collision::{CapsuleSpec, CollisionModel, Scene};
+use crate::kinematics::rotation_vector::isometry_from_ur_pose;
 use crate::kinematics::{ArmModel, Joints};
-use crate::robot_state::{ROBOT_STATE_SCHEMA, RobotStateMsg};
-use crate::rotation_vector::isometry_from_ur_pose;
+use crate::safety::collision::{CapsuleSpec, CollisionModel, Scene};
+use crate::safety::{SafetyGate, SafetyLimits, WorkspaceBox};
 
 pub struct SafetyOperator {
     gate: SafetyGate,
@@ -38,29 +38,29 @@ impl Operator for SafetyOperator {
             OperatorKind::Transform,
             "Refuses trajectories that are unreachable, leave the workspace, or break joint, speed or acceleration limits",
         )
-        .input(PortSpec::new("trajectory", PortType::Named(schema_names::TRAJECTORY), "TCP waypoints"))
+        .input(PortSpec::new("trajectory", PortType::Named(type_names::TRAJECTORY), "TCP waypoints"))
         .input(
-            PortSpec::new("state", PortType::Named(ROBOT_STATE_SCHEMA), "the arm now: its joints start the check")
+            PortSpec::new("state", PortType::Named(type_names::ROBOT_STATE), "the arm now: its joints start the check")
                 .optional()
                 .queue(1, QueuePolicy::DropOldest),
         )
         .output(PortSpec::new(
             "accepted",
-            PortType::Named(schema_names::TRAJECTORY),
+            PortType::Named(type_names::TRAJECTORY),
             "the same waypoints with their joint path",
         ))
         .param(ParamSpec::with_default("model", ParamType::Choice(&["ur5", "ur5e", "ur10e"]), "ur5", "arm model"))
         .param(ParamSpec::with_default(
             "start_joints",
-            ParamType::String,
-            "0, -1.9, 1.9, -1.57, -1.57, 0",
+            ParamType::FloatList { len: ListLen::exactly(6), min: Some(-TAU), max: Some(TAU) },
+            [0.0, -1.9, 1.9, -1.57, -1.57, 0.0],
             "joint angles (rad, base to wrist 3) the arm starts from, until a robot state input exists",
         ))
         .param(ParamSpec::with_default(
             "workspace",
-            ParamType::String,
-            "-1, -1, 0, 1, 1, 1.2",
-            "TCP workspace box in the base frame: xmin, ymin, zmin, xmax, ymax, zmax (m)",
+            ParamType::FloatList { len: ListLen::exactly(6), min: None, max: None },
+            [-1.0, -1.0, 0.0, 1.0, 1.0, 1.2],
+            "TCP workspace box in the base frame: [xmin, ymin, zmin, xmax, ymax, zmax] (m)",
         ))
         .param(ParamSpec::with_default(
             "max_tcp_speed",
@@ -82,9 +82,9 @@ impl Operator for SafetyOperator {
         ))
         .param(ParamSpec::with_default(
             "tcp_offset",
-            ParamType::String,
-            "0, 0, 0, 0, 0, 0",
-            "the controller's TCP in the flange frame, as a URScript pose x, y, z, rx, ry, rz",
+            ParamType::Pose(PoseConvention::XyzRotationVector),
+            [0.0; 6],
+            "the controller's TCP in the flange frame, as a URScript pose [x, y, z, rx, ry, rz]",
         ))
         .param(ParamSpec::with_default(
             "scene",
@@ -94,9 +94,9 @@ impl Operator for SafetyOperator {
         ))
         .param(ParamSpec::with_default(
             "tool_capsules",
-            ParamType::String,
-            "",
-            "the held tool as capsules in the TCP frame: `ax, ay, az, bx, by, bz, radius` (m), `;` between capsules",
+            ParamType::FloatRows { columns: 7, rows: ListLen::any(), min: None, max: None },
+            Vec::<Vec<f64>>::new(),
+            "the held tool as capsules in the TCP frame, one row [ax, ay, az, bx, by, bz, radius] (m) each",
         ))
         .param(ParamSpec::with_default(
             "collision_margin",
@@ -106,9 +106,9 @@ impl Operator for SafetyOperator {
         ))
         .param(ParamSpec::with_default(
             "base_from_world",
-            ParamType::String,
-            "0, 0, 0, 0, 0, 0",
-            "the world frame in the robot base frame, as a URScript pose x, y, z, rx, ry, rz",
+            ParamType::Pose(PoseConvention::XyzRotationVector),
+            [0.0; 6],
+            "the world frame in the robot base frame, as a URScript pose [x, y, z, rx, ry, rz]",
         ))
     }
 
@@ -116,29 +116,27 @@ impl Operator for SafetyOperator {
         let model_name = params.str("model")?;
         let model = ArmModel::by_name(model_name)
             .ok_or_else(|| invalid("model", format!("`{model_name}` is not ur5, ur5e or ur10e")))?;
-        let start: Joints = numbers(params, "start_joints")?;
+        let start: Joints = params.f64_array("start_joints")?;
         if let Some((joint, value)) = model.limit_violation(&start) {
             return Err(invalid("start_joints", format!("joint {joint} at {value} rad is outside its limits")));
         }
-        let [x0, y0, z0, x1, y1, z1] = numbers(params, "workspace")?;
-        if !(x0 < x1 && y0 < y1 && z0 < z1) {
-            return Err(invalid("workspace", "each minimum must be below its maximum".into()));
-        }
-        let pose =
-            |name: &str| isometry_from_ur_pose(&numbers(params, name)?).map_err(|e| invalid(name, e.to_string()));
+        let workspace = WorkspaceBox::from_bounds(params.f64_array("workspace")?)
+            .map_err(|e| invalid("workspace", e.to_string()))?;
+        let pose = |name: &str| -> Result<Isometry3<f64>, OperatorError> {
+            isometry_from_ur_pose(&params.f64_array(name)?).map_err(|e| invalid(name, e.to_string()))
+        };
         let limits = SafetyLimits {
             max_tcp_speed: params.f64("max_tcp_speed")?,
             max_tcp_acceleration: params.f64("max_tcp_acceleration")?,
-            workspace: WorkspaceBox { min: Point3::new(x0, y0, z0), max: Point3::new(x1, y1, z1) },
+            workspace,
             max_joint_step: params.f64("max_joint_step")?,
         };
         let base_from_world = pose("base_from_world")?;
         let flange_from_tcp = pose("tcp_offset")?;
-        let tool = capsules(params.str("tool_capsules")?)?;
-        let collision = match params.str("scene")? {
-            "" => None,
-            _ => {
-                let path = params.path("scene")?;
+        let tool = capsules(&params.f64_rows("tool_capsules")?)?;
+        let collision = match params.opt_path("scene") {
+            None => None,
+            Some(path) => {
                 let scene = Scene::from_file(&path).map_err(|e| invalid("scene", e.to_string()))?;
                 let margin = params.f64("collision_margin")?;
                 let world_from_base = base_from_world.inverse();
@@ -154,7 +152,7 @@ impl Operator for SafetyOperator {
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = StructuredView::parse(input.message)?;
         if input.port == "state" {
-            let state: RobotStateMsg = view.decode(ROBOT_STATE_SCHEMA)?;
+            let state: RobotStateMsg = view.decode(type_names::ROBOT_STATE)?;
             if state.connected && state.joints.iter().all(|q| q.is_finite()) {
                 if let Some((joint, value)) = self.gate.model.limit_violation(&state.joints) {
                     return Err(OperatorError::BadInput(format!(
@@ -165,45 +163,29 @@ impl Operator for SafetyOperator {
             }
             return Ok(());
         }
-        let mut msg: TrajectoryMsg = view.decode(schema_names::TRAJECTORY)?;
+        let mut msg: TrajectoryMsg = view.decode(type_names::TRAJECTORY)?;
         let trajectory = msg.to_trajectory().map_err(|e| OperatorError::BadInput(format!("trajectory: {e}")))?;
         let checked = self.gate.check(&trajectory, &self.start).map_err(|r| OperatorError::BadInput(r.to_string()))?;
         msg.joints = Some(checked.joints);
-        out.send("accepted", Structured::encode(schema_names::TRAJECTORY, &msg, view.timestamp_ns)?)?;
+        out.send("accepted", Structured::encode(type_names::TRAJECTORY, &msg, view.timestamp_ns)?)?;
         Ok(())
     }
 }
 
-/// `ax, ay, az, bx, by, bz, radius; ...` (empty: none).
-fn capsules(text: &str) -> Result<Vec<CapsuleSpec>, OperatorError> {
-    let mut out = Vec::new();
-    for (i, item) in text.split(';').map(str::trim).filter(|s| !s.is_empty()).enumerate() {
-        let values: Option<Vec<f64>> =
-            item.split(',').map(|s| s.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect();
-        match values.as_deref() {
-            Some(&[ax, ay, az, bx, by, bz, radius]) if radius > 0.0 => {
-                out.push(CapsuleSpec { a: Point3::new(ax, ay, az), b: Point3::new(bx, by, bz), radius })
+/// One capsule per row `[ax, ay, az, bx, by, bz, radius]`, radius > 0.
+fn capsules(rows: &[Vec<f64>]) -> Result<Vec<CapsuleSpec>, OperatorError> {
+    rows.iter()
+        .enumerate()
+        .map(|(i, row)| match row.as_slice() {
+            &[ax, ay, az, bx, by, bz, radius] if radius > 0.0 && row.iter().all(|v| v.is_finite()) => {
+                Ok(CapsuleSpec { a: Point3::new(ax, ay, az), b: Point3::new(bx, by, bz), radius })
             }
-            _ => {
-                return Err(invalid(
-                    "tool_capsules",
-                    format!("capsule {i} `{item}` is not seven numbers ax, ay, az, bx, by, bz, radius > 0"),
-                ));
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// Exactly N comma-separated finite numbers.
-fn numbers<const N: usize>(params: &Params, name: &str) -> Result<[f64; N], OperatorError> {
-    let text = params.str(name)?;
-    let values: Vec<f64> = text
-        .split(',')
-        .map(|s| s.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
-        .collect::<Option<_>>()
-        .ok_or_else(|| invalid(name, format!("`{text}` is not a comma-separated list of numbers")))?;
-    values.try_into().map_err(|v: Vec<f64>| invalid(name, format!("expected {N} numbers, found {}", v.len())))
+            _ => Err(invalid(
+                "tool_capsules",
+                format!("capsule {i} {row:?} is not seven finite numbers [ax, ay, az, bx, by, bz, radius > 0]"),
+            )),
+        })
+        .collect()
 }
 
 fn invalid(name: &str, reason: String) -> OperatorError {
@@ -214,58 +196,36 @@ fn invalid(name: &str, reason: String) -> OperatorError {
 mod tests {
     use cellflow_api::MessageBuf;
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_manipulation::geometry::{AffordanceLabel, ContactFace, ObjectElements};
-    use cellflow_manipulation::task::{TaskParams, plan};
-    use nalgebra::{Unit, Vector3};
+    use cellflow_api::schemas::RobotStateMsg;
+    use nalgebra::{Translation3, Vector3};
 
     use super::*;
     use crate::kinematics::UR5;
+    use crate::test_paths::polyline;
 
     fn defaults() -> Params {
         SafetyOperator::spec().default_params()
     }
 
     const HOME: Joints = [0.0, -1.9, 1.9, -1.57, -1.57, 0.0];
-    const DOWN: [f64; 3] = [0.0, 0.0, -1.0];
 
-    /// A hammering motion planned from the UR5 at home, holding a hammer 15 cm below the flange
-    /// with its face already down, and a nail head 15 cm below and 10 cm beside the tool face.
-    /// `face_normal` is the tool face's normal as observed.
-    fn planned_hammering(face_normal: [f64; 3]) -> TrajectoryMsg {
-        let tcp = UR5.forward(&HOME);
-        let c = tcp.translation.vector;
-        let face_centre = Point3::new(c.x, c.y, c.z - 0.15);
-        let nail = Point3::new(c.x + 0.1, c.y, c.z - 0.3);
-        let unit = |x, y, z| Unit::new_normalize(Vector3::new(x, y, z));
-        let tool = ObjectElements {
-            function: AffordanceLabel::Hammer,
-            centroid: face_centre,
-            grasp_centroid: Some(Point3::new(c.x - 0.1, c.y, c.z - 0.15)),
-            axis: unit(1.0, 0.0, 0.0),
-            faces: vec![ContactFace {
-                centroid: face_centre,
-                normal: Unit::new_normalize(Vector3::from(face_normal)),
-                point_count: 20,
-            }],
-            contact_centre: face_centre,
-        };
-        let part = ObjectElements {
-            function: AffordanceLabel::Hammer,
-            centroid: nail,
-            grasp_centroid: None,
-            axis: unit(0.0, 0.0, 1.0),
-            faces: vec![ContactFace { centroid: nail, normal: unit(0.0, 0.0, 1.0), point_count: 20 }],
-            contact_centre: nail,
-        };
-        let motion = plan(AffordanceLabel::Hammer, &tool, &part, &tcp, &TaskParams::default()).unwrap();
-        TrajectoryMsg::from_trajectory("world", &motion.tcp_trajectory)
+    /// A hammering motion as `manipulation/trajectory` plans it for the UR5 at home, holding a
+    /// hammer whose face is 15 cm below the TCP and already down, over a nail head 15 cm below
+    /// and 10 cm beside the face: a free move to the stand-off 10 cm above the head, the last
+    /// 5 cm of approach, the stroke (5 cm gap and 1 cm into the head), and 5 cm back up. The
+    /// TCP goes 16 cm down in all.
+    fn hammering() -> TrajectoryMsg {
+        let home = UR5.forward(&HOME);
+        let at = |dx: f64, dz: f64| Translation3::new(dx, 0.0, dz) * home;
+        let path = polyline(&home, &[at(0.1, -0.05), at(0.1, -0.1), at(0.1, -0.16), at(0.1, -0.11)], 0.1);
+        TrajectoryMsg::from_trajectory("world", &path)
     }
 
     fn run(params: &Params, msg: &TrajectoryMsg) -> (Result<(), OperatorError>, RecordingEmitter) {
         let mut op = SafetyOperator::new(params, &InitContext::new("safety")).unwrap();
         let spec = SafetyOperator::spec();
         let mut recorder = RecordingEmitter::default();
-        let message = Structured::encode(schema_names::TRAJECTORY, msg, 7).unwrap();
+        let message = Structured::encode(type_names::TRAJECTORY, msg, 7).unwrap();
         let result =
             op.on_input(Input { port: "trajectory", index: 0, message: &message }, &mut recorder.outputs(&spec));
         (result, recorder)
@@ -273,11 +233,11 @@ mod tests {
 
     #[test]
     fn a_planned_hammering_motion_passes_with_its_joint_path() {
-        let msg = planned_hammering(DOWN);
+        let msg = hammering();
         let (result, recorder) = run(&defaults(), &msg);
         result.unwrap();
         let accepted: TrajectoryMsg =
-            StructuredView::parse(&recorder.sent[0].1).unwrap().decode(schema_names::TRAJECTORY).unwrap();
+            StructuredView::parse(&recorder.sent[0].1).unwrap().decode(type_names::TRAJECTORY).unwrap();
         let joints = accepted.joints.unwrap();
         assert_eq!(joints.len(), msg.waypoints.len());
         for (q, w) in joints.iter().zip(&msg.waypoints) {
@@ -292,21 +252,12 @@ mod tests {
         // below its starting height: the TCP goes 16 cm down, so a floor 10 cm down is crossed.
         let tcp_z = UR5.forward(&HOME).translation.z;
         let floor = tcp_z - 0.1;
-        let params = defaults().with("workspace", format!("-1, -1, {floor}, 1, 1, 1.2").as_str());
-        let (result, recorder) = run(&params, &planned_hammering(DOWN));
+        let params = defaults().with("workspace", [-1.0, -1.0, floor, 1.0, 1.0, 1.2]);
+        let (result, recorder) = run(&params, &hammering());
         let err = result.unwrap_err().to_string();
         assert!(err.starts_with("trajectory refused at waypoint "), "{err}");
         assert!(err.contains("outside the workspace box"), "{err}");
         assert!(recorder.sent.is_empty());
-    }
-
-    #[test]
-    fn a_contact_turn_through_the_wrist_singularity_is_refused() {
-        // With the face observed sideways (+x), the smallest rotation that points it down turns
-        // the flange from vertical to horizontal: wrist 2 passes θ₅ = 0, where wrist 3 flips by π.
-        let (result, _) = run(&defaults(), &planned_hammering([1.0, 0.0, 0.0]));
-        let err = result.unwrap_err().to_string();
-        assert!(err.contains("joint 5 would jump"), "{err}");
     }
 
     /// A scene file with one 4 cm cube centred `beside` m off (+y) a point 25 cm below the home
@@ -335,19 +286,19 @@ mod tests {
         let with_scene = |beside: f64| {
             defaults()
                 .with("scene", scene_with_cube(dir.path(), beside).to_str().unwrap())
-                .with("tool_capsules", "0, 0, 0, 0, 0, 0.14, 0.01")
+                .with("tool_capsules", vec![vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.14, 0.01]])
         };
-        let (result, recorder) = run(&with_scene(0.0), &planned_hammering(DOWN));
+        let (result, recorder) = run(&with_scene(0.0), &hammering());
         let err = result.unwrap_err().to_string();
         assert!(err.starts_with("trajectory refused at waypoint "), "{err}");
         assert!(err.contains("link `tool[0]` collides with obstacle `cube`"), "{err}");
         assert!(recorder.sent.is_empty());
-        let (result, recorder) = run(&with_scene(0.2), &planned_hammering(DOWN));
+        let (result, recorder) = run(&with_scene(0.2), &hammering());
         result.unwrap();
         assert_eq!(recorder.sent.len(), 1);
         // Without the tool the arm itself stays above the cube (the flange goes 16 cm down).
         let bare = defaults().with("scene", scene_with_cube(dir.path(), 0.0).to_str().unwrap());
-        run(&bare, &planned_hammering(DOWN)).0.unwrap();
+        run(&bare, &hammering()).0.unwrap();
     }
 
     #[test]
@@ -356,8 +307,8 @@ mod tests {
         let spec = SafetyOperator::spec();
         let mut recorder = RecordingEmitter::default();
         let mut out = recorder.outputs(&spec);
-        let msg = planned_hammering(DOWN);
-        let trajectory = Structured::encode(schema_names::TRAJECTORY, &msg, 7).unwrap();
+        let msg = hammering();
+        let trajectory = Structured::encode(type_names::TRAJECTORY, &msg, 7).unwrap();
         // The arm reports itself half a turn away at the base: the first waypoint is a jump.
         let mut turned = HOME;
         turned[0] += 3.0;
@@ -365,31 +316,39 @@ mod tests {
         let feed = |op: &mut SafetyOperator, out: &mut Outputs<'_>, port, message: &MessageBuf| {
             op.on_input(Input { port, index: usize::from(port == "state"), message }, out)
         };
-        let not_connected = Structured::encode(ROBOT_STATE_SCHEMA, &state(turned, false), 1).unwrap();
+        let not_connected = Structured::encode(type_names::ROBOT_STATE, &state(turned, false), 1).unwrap();
         feed(&mut op, &mut out, "state", &not_connected).unwrap();
         feed(&mut op, &mut out, "trajectory", &trajectory).unwrap();
-        let turned_state = Structured::encode(ROBOT_STATE_SCHEMA, &state(turned, true), 2).unwrap();
+        let turned_state = Structured::encode(type_names::ROBOT_STATE, &state(turned, true), 2).unwrap();
         feed(&mut op, &mut out, "state", &turned_state).unwrap();
         let err = feed(&mut op, &mut out, "trajectory", &trajectory).unwrap_err().to_string();
         assert!(err.starts_with("trajectory refused at waypoint 0: joint") && err.contains("would jump"), "{err}");
         let mut wild = HOME;
         wild[1] = 9.0;
-        let bad = Structured::encode(ROBOT_STATE_SCHEMA, &state(wild, true), 3).unwrap();
+        let bad = Structured::encode(type_names::ROBOT_STATE, &state(wild, true), 3).unwrap();
         assert!(feed(&mut op, &mut out, "state", &bad).unwrap_err().to_string().contains("outside its limits"));
         assert_eq!(recorder.sent.len(), 1, "only the check from the start joints passed");
     }
 
     #[test]
     fn bad_parameters_are_reported() {
-        let err = SafetyOperator::new(&defaults().with("start_joints", "0, 1, 2"), &InitContext::new("s"));
-        assert!(err.err().unwrap().to_string().contains("expected 6 numbers, found 3"));
-        let err = SafetyOperator::new(&defaults().with("workspace", "1, 1, 1, 0, 0, 0"), &InitContext::new("s"));
-        assert!(err.is_err());
-        let err = SafetyOperator::new(&defaults().with("tcp_offset", "0, 0, x, 0, 0, 0"), &InitContext::new("s"));
-        assert!(err.is_err());
-        let err = SafetyOperator::new(&defaults().with("tool_capsules", "0, 0, 0, 0, 0, 1"), &InitContext::new("s"));
-        assert!(err.err().unwrap().to_string().contains("capsule 0"));
-        let err = SafetyOperator::new(&defaults().with("scene", "/nonexistent/scene.yaml"), &InitContext::new("s"));
-        assert!(err.err().unwrap().to_string().contains("/nonexistent/scene.yaml"));
+        let new = |params: Params| SafetyOperator::new(&params, &InitContext::new("s")).err().map(|e| e.to_string());
+        let err = new(defaults().with("start_joints", [0.0, 1.0, 2.0])).unwrap();
+        assert!(err.contains("3 numbers, expected 6"), "{err}");
+        let err = new(defaults().with("start_joints", [0.0, -1.9, 1.9, -1.57, -1.57, 7.0])).unwrap();
+        assert!(err.contains("joint 5 at 7 rad is outside its limits"), "{err}");
+        let err = new(defaults().with("workspace", [1.0, 1.0, 1.0, 0.0, 0.0, 0.0])).unwrap();
+        assert!(err.contains("the x minimum 1 m is not below the x maximum 0 m"), "{err}");
+        let err = new(defaults().with("tcp_offset", [0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0])).unwrap();
+        assert!(err.contains("tcp_offset"), "{err}");
+        let err = new(defaults().with("tool_capsules", vec![vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]])).unwrap();
+        assert!(err.contains("capsule 0"), "{err}");
+        let err = new(defaults().with("tool_capsules", vec![vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0]])).unwrap();
+        assert!(err.contains("capsule 0"), "{err}");
+        let err = new(defaults().with("scene", "/nonexistent/scene.yaml")).unwrap();
+        assert!(err.contains("/nonexistent/scene.yaml"), "{err}");
+        // The old comma strings are not lists: the getter says so instead of guessing.
+        let err = new(defaults().with("start_joints", "0, -1.9, 1.9, -1.57, -1.57, 0")).unwrap();
+        assert!(err.contains("a list"), "{err}");
     }
 }

@@ -1,4 +1,4 @@
-//! The safety gate: every trajectory passes it before it reaches a robot (issue 5, item 4).
+//! The safety gate: every trajectory passes it before it reaches a robot.
 //!
 //! [`SafetyGate::check`] walks the TCP waypoints in order and refuses the whole trajectory at
 //! the first waypoint that breaks a rule, naming the waypoint and the reason ([`Refusal`]):
@@ -12,7 +12,7 @@
 //! 5. joint speeds over each segment are within the model's limits;
 //! 6. the TCP acceleration between consecutive moving segments is within the limit;
 //! 7. no arm link and no capsule of the held tool comes closer than the margin to an obstacle
-//!    of the known scene ([`crate::collision`]), at the waypoint or on the way to it (the joint
+//!    of the known scene ([`crate::safety::collision`]), at the waypoint or on the way to it (the joint
 //!    segment from the previous configuration, sampled finer than the margin).
 //!
 //! Timing model. A segment ending at waypoint i takes `length / speedᵢ`; a segment that only
@@ -29,13 +29,11 @@
 
 use std::sync::Arc;
 
-use cellflow_manipulation::trajectory::{Trajectory, Waypoint};
+use cellflow_schemas::{Trajectory, Waypoint};
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use crate::collision::CollisionModel;
 use crate::kinematics::{ArmModel, Joints};
-
-pub mod operator;
+use crate::safety::collision::CollisionModel;
 
 /// A waypoint where the path turns by more than this is a stop point (see the module doc).
 pub const STOP_CORNER_DEG: f64 = 45.0;
@@ -47,7 +45,28 @@ pub struct WorkspaceBox {
     pub max: Point3<f64>,
 }
 
+/// A workspace box with an axis whose minimum is not below its maximum (or not finite).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the {axis} minimum {min} m is not below the {axis} maximum {max} m")]
+pub struct EmptyWorkspace {
+    pub axis: char,
+    pub min: f64,
+    pub max: f64,
+}
+
 impl WorkspaceBox {
+    /// The box `[xmin, ymin, zmin, xmax, ymax, zmax]` (m, robot base frame); each minimum must
+    /// be below its maximum.
+    pub fn from_bounds(bounds: [f64; 6]) -> Result<WorkspaceBox, EmptyWorkspace> {
+        let [x0, y0, z0, x1, y1, z1] = bounds;
+        for (axis, min, max) in [('x', x0, x1), ('y', y0, y1), ('z', z0, z1)] {
+            if !(min < max && min.is_finite() && max.is_finite()) {
+                return Err(EmptyWorkspace { axis, min, max });
+            }
+        }
+        Ok(WorkspaceBox { min: Point3::new(x0, y0, z0), max: Point3::new(x1, y1, z1) })
+    }
+
     pub fn contains(&self, p: &Point3<f64>) -> bool {
         (0..3).all(|i| p[i] >= self.min[i] && p[i] <= self.max[i])
     }
@@ -263,9 +282,9 @@ impl SafetyGate {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::collision::Scene;
     use crate::kinematics::{UR5, wrap_to_pi};
-    use cellflow_manipulation::trajectory::{StraightMove, linear, straight};
+    use crate::safety::collision::Scene;
+    use crate::test_paths::line;
     use nalgebra::{Translation3, UnitQuaternion};
 
     /// A comfortable UR5 configuration with the flange pointing down in front of the robot.
@@ -280,10 +299,7 @@ mod tests {
     }
 
     fn stroke(depth: f64, speed: f64) -> Trajectory {
-        let start = home_pose();
-        let target = Point3::from(start.translation.vector) - Vector3::new(0.0, 0.0, depth);
-        let mv = StraightMove { target_centre: target, direction: Vector3::new(0.0, 0.0, -1.0), distance: 0.0, speed };
-        straight(&start, &mv).unwrap()
+        crate::test_paths::stroke(&home_pose(), depth, speed)
     }
 
     #[test]
@@ -340,7 +356,7 @@ mod tests {
         );
         // Walking there in 5 mm steps, the elbow speeds up as the arm stretches towards its
         // singularity and breaks its speed limit before the reach runs out.
-        let refusal = gate_wide.check(&linear(&home, &far, 0.2).unwrap(), &HOME).unwrap_err();
+        let refusal = gate_wide.check(&line(&home, &far, 0.2), &HOME).unwrap_err();
         assert!(matches!(refusal.reason, RefusalReason::JointSpeed { joint: 2, .. }), "{refusal}");
         let refusal = gate().check(&stroke(0.05, 1.5), &HOME).unwrap_err();
         assert_eq!(refusal, Refusal { waypoint: 0, reason: RefusalReason::Speed { speed: 1.5, limit: 1.0 } });
@@ -364,7 +380,7 @@ mod tests {
         // Down 2 cm and straight back up at 0.1 m/s.
         let down = stroke(0.02, 0.1);
         let bottom = down.last_pose().unwrap();
-        let t = down.then(linear(&bottom, &home_pose(), 0.1).unwrap());
+        let t = down.then(line(&bottom, &home_pose(), 0.1));
         assert!(gate().check(&t, &HOME).is_ok());
     }
 
@@ -508,6 +524,15 @@ mod tests {
         );
         // The same wall beyond the target is not in the way.
         wall_at(0.35).check(&t, &HOME).unwrap();
+    }
+
+    #[test]
+    fn a_workspace_box_needs_each_minimum_below_its_maximum() {
+        let b = WorkspaceBox::from_bounds([-1.0, -1.0, 0.0, 1.0, 1.0, 1.2]).unwrap();
+        assert_eq!(b, SafetyLimits::default().workspace);
+        let err = WorkspaceBox::from_bounds([-1.0, 1.0, 0.0, 1.0, 1.0, 1.2]).unwrap_err();
+        assert_eq!(err.to_string(), "the y minimum 1 m is not below the y maximum 1 m");
+        assert!(WorkspaceBox::from_bounds([0.0, 0.0, 0.0, 1.0, 1.0, f64::INFINITY]).is_err());
     }
 
     #[test]

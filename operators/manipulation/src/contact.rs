@@ -16,8 +16,6 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQu
 
 use crate::geometry::{GeometryError, ObjectElements};
 
-pub mod operator;
-
 /// Pre-contact distance between the contact faces for hammering (Fig. 5.4(b): about 5 cm).
 pub const HAMMER_GAP_M: f64 = 0.05;
 /// Pre-contact distance along the part's axis for screwing, before the tool slides on.
@@ -50,6 +48,19 @@ pub enum ScrewMode {
     Across,
     /// The tool's axis is collinear with the part's and points into it: a screwdriver in a slot.
     Along,
+}
+
+impl ScrewMode {
+    /// The names graph parameters use.
+    pub const NAMES: [&'static str; 2] = ["across", "along"];
+
+    pub fn from_name(name: &str) -> Option<ScrewMode> {
+        match name {
+            "across" => Some(ScrewMode::Across),
+            "along" => Some(ScrewMode::Along),
+            _ => None,
+        }
+    }
 }
 
 /// A solved contact: the tool pose before and at contact, and the motion that brings the tool

@@ -1,20 +1,21 @@
 //! `manipulation/contact-pose`: tool and part elements in, the pre-contact end-effector pose out
 //! (a `cellflow/Pose`, world frame), and the elements forwarded with the solution attached
-//! (`contact`), so `manipulation/trajectory` downstream plans through this very contact.
+//! (`contact`), so `manipulation/trajectory` downstream plans through this very contact. The
+//! solver is [`crate::contact`] (via [`crate::task::solve_contact`]).
 //!
 //! Elements for which no contact exists (one face where the screw needs two, parallel axes...)
 //! stop here with an error naming the object and the element, and nothing is sent.
 
-use cellflow_api::schemas::{Pose, Structured, StructuredView};
+use cellflow_api::schemas::{ContactMsg, GeometricElementsMsg, Pose, PoseMsg, Structured, StructuredView, type_names};
 use cellflow_api::{
     InitContext, Input, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType, Params,
     PortSpec, PortType,
 };
 
-use super::ScrewMode;
+use super::invalid;
+use crate::contact::ScrewMode;
 use crate::geometry::AffordanceLabel;
-use crate::geometry::operator::invalid;
-use crate::messages::{ContactMsg, GeometricElementsMsg, PoseMsg, schema_names};
+use crate::geometry::message::SceneElements;
 use crate::task::{TaskParams, solve_contact};
 
 pub struct ContactPoseOperator {
@@ -30,11 +31,11 @@ impl Operator for ContactPoseOperator {
             OperatorKind::Transform,
             "Pre-contact end-effector pose for a movement affordance (hammer: normals opposed; screw: faces matched)",
         )
-        .input(PortSpec::new("elements", PortType::Named(schema_names::GEOMETRIC_ELEMENTS), "tool and part elements"))
-        .output(PortSpec::new("pose", PortType::Named("cellflow/Pose"), "pre-contact TCP pose, world frame"))
+        .input(PortSpec::new("elements", PortType::Named(type_names::GEOMETRIC_ELEMENTS), "tool and part elements"))
+        .output(PortSpec::new("pose", PortType::Named(type_names::POSE), "pre-contact TCP pose, world frame"))
         .output(PortSpec::new(
             "elements",
-            PortType::Named(schema_names::GEOMETRIC_ELEMENTS),
+            PortType::Named(type_names::GEOMETRIC_ELEMENTS),
             "the input elements with the contact solution attached",
         ))
         .param(ParamSpec::with_default(
@@ -51,7 +52,7 @@ impl Operator for ContactPoseOperator {
         ))
         .param(ParamSpec::with_default(
             "screw_mode",
-            ParamType::Choice(&["across", "along"]),
+            ParamType::Choice(&ScrewMode::NAMES),
             "across",
             "screwing: tool plane across the part axis (spanner) or tool axis along it (screwdriver)",
         ))
@@ -60,15 +61,15 @@ impl Operator for ContactPoseOperator {
     fn new(params: &Params, _ctx: &InitContext) -> Result<ContactPoseOperator, OperatorError> {
         let affordance = match params.str("affordance")? {
             "auto" => None,
-            "hammer" => Some(AffordanceLabel::Hammer),
-            "screw" => Some(AffordanceLabel::Screw),
-            other => return Err(invalid("affordance", format!("`{other}` is not auto, hammer or screw"))),
+            name => Some(
+                AffordanceLabel::from_name(name)
+                    .filter(|a| a.is_functional())
+                    .ok_or_else(|| invalid("affordance", format!("`{name}` is not auto, hammer or screw")))?,
+            ),
         };
-        let screw_mode = match params.str("screw_mode")? {
-            "across" => ScrewMode::Across,
-            "along" => ScrewMode::Along,
-            other => return Err(invalid("screw_mode", format!("`{other}` is not across or along"))),
-        };
+        let screw_mode = params.str("screw_mode")?;
+        let screw_mode = ScrewMode::from_name(screw_mode)
+            .ok_or_else(|| invalid("screw_mode", format!("`{screw_mode}` is not across or along")))?;
         let gap = params.f64("gap")?;
         let params = TaskParams { screw_mode, hammer_gap: gap, screw_clearance: gap, ..TaskParams::default() };
         Ok(ContactPoseOperator { affordance, params })
@@ -76,7 +77,7 @@ impl Operator for ContactPoseOperator {
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = StructuredView::parse(input.message)?;
-        let mut msg: GeometricElementsMsg = view.decode(schema_names::GEOMETRIC_ELEMENTS)?;
+        let mut msg: GeometricElementsMsg = view.decode(type_names::GEOMETRIC_ELEMENTS)?;
         if let Some(wanted) = self.affordance
             && wanted != msg.function
         {
@@ -86,11 +87,10 @@ impl Operator for ContactPoseOperator {
             )));
         }
         let bad = |e: &dyn std::fmt::Display| OperatorError::BadInput(format!("geometric elements: {e}"));
-        let tool = msg.tool.to_elements(msg.function, "tool").map_err(|e| bad(&e))?;
-        let part = msg.part.to_elements(msg.function, "part").map_err(|e| bad(&e))?;
-        let world_from_tcp = msg.world_from_tcp_observed.to_isometry("world_from_tcp_observed").map_err(|e| bad(&e))?;
-        let contact = solve_contact(msg.function, &tool, &part, &self.params).map_err(|e| bad(&e))?;
-        let tcp = contact.end_effector(&world_from_tcp);
+        let elements = SceneElements::from_msg(&msg).map_err(|e| bad(&e))?;
+        let contact =
+            solve_contact(elements.function, &elements.tool, &elements.part, &self.params).map_err(|e| bad(&e))?;
+        let tcp = contact.end_effector(&elements.world_from_tcp_observed);
         msg.contact = Some(ContactMsg {
             tool_pre_contact: PoseMsg::from_isometry(&contact.pre_contact),
             tool_contact: PoseMsg::from_isometry(&contact.contact),
@@ -103,7 +103,7 @@ impl Operator for ContactPoseOperator {
             timestamp_ns: view.timestamp_ns,
         };
         out.send("pose", pose.build())?;
-        out.send("elements", Structured::encode(schema_names::GEOMETRIC_ELEMENTS, &msg, view.timestamp_ns)?)?;
+        out.send("elements", Structured::encode(type_names::GEOMETRIC_ELEMENTS, &msg, view.timestamp_ns)?)?;
         Ok(())
     }
 }
@@ -116,8 +116,8 @@ mod tests {
     use nalgebra::{Isometry3, Point3, Vector3};
 
     use super::*;
-    use crate::messages::test_elements;
-    use crate::trajectory::operator::TrajectoryOperator;
+    use crate::geometry::message::test_elements;
+    use crate::ops::trajectory::TrajectoryOperator;
 
     fn elements(function: AffordanceLabel) -> MessageBuf {
         test_elements(function, [0.0, 1.0, 0.0])
@@ -138,7 +138,7 @@ mod tests {
         assert_eq!(rec.sent.len(), 2);
         let tcp = PoseView::parse(&rec.sent[0].1).unwrap().frame_from_child;
         let forwarded: GeometricElementsMsg =
-            StructuredView::parse(&rec.sent[1].1).unwrap().decode(schema_names::GEOMETRIC_ELEMENTS).unwrap();
+            StructuredView::parse(&rec.sent[1].1).unwrap().decode(type_names::GEOMETRIC_ELEMENTS).unwrap();
         let contact = forwarded.contact.unwrap();
         let tool = contact.tool_pre_contact.to_isometry("t").unwrap();
         // The tool's contact centre sits 5 cm above the nail head, its normal (+y) turned down.
@@ -162,8 +162,8 @@ mod tests {
         let mut op = TrajectoryOperator::new(&spec.default_params(), &InitContext::new("trajectory")).unwrap();
         let mut out = RecordingEmitter::default();
         op.on_input(Input { port: "elements", index: 0, message: &rec.sent[1].1 }, &mut out.outputs(&spec)).unwrap();
-        let t: crate::messages::TrajectoryMsg =
-            StructuredView::parse(&out.sent[0].1).unwrap().decode(schema_names::TRAJECTORY).unwrap();
+        let t: cellflow_api::schemas::TrajectoryMsg =
+            StructuredView::parse(&out.sent[0].1).unwrap().decode(type_names::TRAJECTORY).unwrap();
         let tcp_pre = PoseView::parse(&rec.sent[0].1).unwrap().frame_from_child;
         let through =
             t.waypoints.iter().any(|w| (Vector3::from(w.position) - tcp_pre.translation.vector).norm() < 1e-9);

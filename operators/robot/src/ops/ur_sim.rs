@@ -1,19 +1,19 @@
 //! `robot/ur-sim`: runs the UR controller simulator ([`crate::ur_sim`]) inside a graph, on
 //! 127.0.0.1 by default, and publishes the simulated arm's `cellflow/RobotState`, so a graph can
-//! wire `robot/ur-rtde` to it as to a real arm.
+//! wire `robot/ur-rtde` to it as to a real arm. The controller's own log lines (program started,
+//! watchdog) become the node's info log.
 
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
-use cellflow_api::schemas::Structured;
+use cellflow_api::schemas::{Structured, type_names};
 use cellflow_api::{
     InitContext, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
     ParamType, Params, PortSpec, PortType, SourceState,
 };
 
+use super::{host, port};
 use crate::kinematics::ArmModel;
-use crate::robot_state::{MotionState, ROBOT_STATE_SCHEMA, RobotStateMsg};
-use crate::ur_sim::controller::{runtime_state, safety_bits};
 use crate::ur_sim::{SimConfig, UrSim};
 
 pub struct UrSimOperator {
@@ -21,11 +21,6 @@ pub struct UrSimOperator {
     publish_period: Duration,
     started: Instant,
     log_seen: u64,
-}
-
-fn port(params: &Params, name: &str) -> Result<u16, ParamError> {
-    let v = params.i64(name)?;
-    u16::try_from(v).map_err(|_| ParamError::Invalid { name: name.into(), reason: format!("{v} is not a TCP port") })
 }
 
 impl Operator for UrSimOperator {
@@ -36,7 +31,7 @@ impl Operator for UrSimOperator {
             OperatorKind::Source,
             "UR controller simulator (RTDE, dashboard, script port) with UR5 kinematics; publishes RobotState",
         )
-        .output(PortSpec::new("state", PortType::Named(ROBOT_STATE_SCHEMA), "the simulated arm"))
+        .output(PortSpec::new("state", PortType::Named(type_names::ROBOT_STATE), "the simulated arm"))
         .param(ParamSpec::with_default("host", ParamType::String, "127.0.0.1", "address to listen on"))
         .param(ParamSpec::with_default("rtde_port", port_type.clone(), 30004i64, "RTDE port (0 = any free)"))
         .param(ParamSpec::with_default("dashboard_port", port_type.clone(), 29999i64, "dashboard port"))
@@ -51,7 +46,7 @@ impl Operator for UrSimOperator {
     }
 
     fn new(params: &Params, _ctx: &InitContext) -> Result<Self, OperatorError> {
-        let host = crate::ur_rtde_sink::host(params)?;
+        let host = host(params)?;
         let mut config = SimConfig::on_host(host);
         let model = params.str("model")?;
         config.model = ArmModel::by_name(model)
@@ -73,38 +68,15 @@ impl Operator for UrSimOperator {
             return Ok(SourceState::Done);
         }
         let (state, lines) = self.sim.with_controller(|c| {
-            let safety = c.safety_status_bits();
-            let running = c.is_program_running();
-            let state = RobotStateMsg {
-                controller_time: c.time(),
-                connected: true,
-                program_running: running,
-                joints: c.joints(),
-                joint_speeds: c.joint_speeds(),
-                tcp_pose: c.tcp_pose(),
-                safety_status_bits: safety,
-                robot_status_bits: if running { 3 } else { 1 },
-                runtime_state: if running { runtime_state::PLAYING } else { runtime_state::STOPPED },
-                protective_stop: safety & safety_bits::PROTECTIVE_STOPPED != 0,
-                emergency_stop: safety & safety_bits::EMERGENCY_STOPPED != 0,
-                motion: if c.joint_speeds().iter().any(|v| *v != 0.0) {
-                    MotionState::Moving { waypoint: 0, of: 0 }
-                } else {
-                    MotionState::Idle
-                },
-                ..RobotStateMsg::default()
-            };
-            let fresh = (c.log_total() - self.log_seen) as usize;
-            let kept: Vec<String> = c.log_lines().map(str::to_string).collect();
-            let new_lines = kept[kept.len().saturating_sub(fresh)..].to_vec();
+            let lines = c.log_lines_after(self.log_seen);
             self.log_seen = c.log_total();
-            (state, new_lines)
+            (c.robot_state(), lines)
         });
         for l in lines {
             out.log(LogLevel::Info, l);
         }
         let ns = self.started.elapsed().as_nanos() as u64;
-        out.send("state", Structured::encode(ROBOT_STATE_SCHEMA, &state, ns)?)?;
+        out.send("state", Structured::encode(type_names::ROBOT_STATE, &state, ns)?)?;
         Ok(SourceState::Continue)
     }
 }
@@ -113,7 +85,7 @@ impl Operator for UrSimOperator {
 mod tests {
     use super::*;
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_api::schemas::StructuredView;
+    use cellflow_api::schemas::{RobotStateMsg, StructuredView};
 
     #[test]
     fn publishes_the_simulated_arm_on_free_ports() {
@@ -124,7 +96,7 @@ mod tests {
         let mut rec = RecordingEmitter::default();
         assert_eq!(op.poll_source(&mut rec.outputs(&spec)).unwrap(), SourceState::Continue);
         let msg = &rec.sent[0].1;
-        let state: RobotStateMsg = StructuredView::parse(msg).unwrap().decode(ROBOT_STATE_SCHEMA).unwrap();
+        let state: RobotStateMsg = StructuredView::parse(msg).unwrap().decode(type_names::ROBOT_STATE).unwrap();
         assert!(!state.program_running);
         assert!((state.joints[1] - crate::ur_sim::HOME_JOINTS[1]).abs() < 1e-12);
     }

@@ -1,4 +1,4 @@
-//! Collision of the arm and its held tool with the known scene (issue 5, item 4): the part of the
+//! Collision of the arm and its held tool with the known scene: the part of the
 //! safety gate that needs geometry.
 //!
 //! - The **scene** is a YAML file of named objects built from axis-aligned boxes and upright
