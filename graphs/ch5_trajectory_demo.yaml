@@ -1,4 +1,4 @@
-# Chapter 5 back end on one machine (issue 5): replay an affordance-labelled cloud of a hammer
+# Chapter 5 back end on one machine: replay an affordance-labelled cloud of a hammer
 # held by a UR5 and a nail on a table → key geometric elements → pre-contact pose → hammering
 # trajectory (approach, Algorithm 1, retreat) → safety gate (IK, limits, collision with the
 # table and a post) → RTDE sink streaming it to the UR controller simulator on 127.0.0.1, which
@@ -23,7 +23,7 @@ nodes:
       cloud: cloud.cloud
     params:
       function: hammer
-      tcp_observed: "-0.4869, -0.10915, 0.431859, 0.7071067811865476, 0.7071067811865476, 0, 0"
+      tcp_observed: [-0.4869, -0.10915, 0.431859, 0.7071067811865476, 0.7071067811865476, 0, 0]
   contact:
     op: manipulation/contact-pose
     inputs:
@@ -40,10 +40,12 @@ nodes:
       trajectory: trajectory.trajectory
     params:
       model: ur5
-      start_joints: "0, -1.5707963267948966, 1.5707963267948966, -1.5707963267948966, -1.5707963267948966, 0"
+      start_joints: [0, -1.5707963267948966, 1.5707963267948966, -1.5707963267948966, -1.5707963267948966, 0]
       scene: data/ch5/scene.yaml
       # Handle and head of the hammer in the TCP frame (from the generator).
-      tool_capsules: "0, -0.06, 0.03, 0, 0.12, 0.03, 0.012; 0, 0.135, 0.025, 0, 0.135, 0.075, 0.015"
+      tool_capsules:
+        - [0, -0.06, 0.03, 0, 0.12, 0.03, 0.012]
+        - [0, 0.135, 0.025, 0, 0.135, 0.075, 0.015]
       collision_margin: 0.01
   sim:
     op: robot/ur-sim
