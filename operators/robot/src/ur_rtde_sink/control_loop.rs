@@ -155,9 +155,9 @@ enum SessionEnd {
     Rtde(#[from] ClientError),
     #[error("cannot upload the control program to {addr}: {source}")]
     Upload { addr: SocketAddr, source: std::io::Error },
-    #[error("the control program did not start within {0:?}")]
+    #[error("the control program did not start within {} ms", .0.as_millis())]
     ProgramDidNotStart(Duration),
-    #[error("no state from the controller for {0:?}")]
+    #[error("no state from the controller for {} ms", .0.as_millis())]
     Stalled(Duration),
     #[error("stopping")]
     Stopping,
@@ -362,7 +362,7 @@ impl Worker {
             let since = session.last_state.elapsed();
             if !fresh && since > self.config.state_timeout {
                 if self.stream.is_some() {
-                    self.abandon(format!("controller data stalled for {since:?}"));
+                    self.abandon(format!("controller data stalled for {} ms", since.as_millis()));
                 }
                 if since > self.config.stall_reconnect {
                     return Err(SessionEnd::Stalled(since));

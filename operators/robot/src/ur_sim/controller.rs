@@ -616,6 +616,26 @@ mod tests {
     }
 
     #[test]
+    fn the_robot_state_and_the_new_log_lines_read_the_controller() {
+        let mut c = controller();
+        let state = c.robot_state();
+        assert!(state.connected && !state.program_running);
+        assert_eq!((state.joints, state.motion), (HOME, MotionState::Idle));
+        assert_eq!(state.runtime_state, runtime_state::STOPPED);
+        c.note("one".into());
+        let seen = c.log_total();
+        c.note("two".into());
+        c.note("three".into());
+        assert_eq!(c.log_lines_after(seen), vec!["two".to_string(), "three".to_string()]);
+        assert!(c.log_lines_after(c.log_total()).is_empty());
+        // Lines no longer kept are skipped, not repeated.
+        for i in 0..2 * LOG_LINES {
+            c.note(format!("line {i}"));
+        }
+        assert_eq!(c.log_lines_after(seen).len(), LOG_LINES);
+    }
+
+    #[test]
     fn cellflow_program_servos_and_holds_when_stale() {
         let mut c = controller();
         c.start_program(ProgramShape::recognise(&control_program(&ProgramParams::for_rate(500.0))).unwrap());
