@@ -20,16 +20,16 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use cellflow_manipulation::trajectory::Trajectory;
+use cellflow_schemas::Trajectory;
 
 use crate::cycle_clock::CycleClock;
-use crate::robot_state::{MotionState, RobotStateMsg};
-use crate::rotation_vector::{isometry_from_ur_pose, ur_pose_from_isometry};
+use crate::kinematics::rotation_vector::{isometry_from_ur_pose, ur_pose_from_isometry};
 use crate::rtde::client::{ClientError, RtdeClient};
 use crate::rtde::recipe::{Recipe, Value};
 use crate::ur_rtde_sink::control_program::{ProgramParams, control_program, mode};
 use crate::ur_rtde_sink::setpoint_stream::{SetpointStream, StreamLimits};
 use crate::ur_sim::controller::{runtime_state, safety_bits};
+use cellflow_schemas::{MotionState, RobotStateMsg};
 
 /// Everything the control loop needs.
 #[derive(Clone, Debug)]
@@ -155,9 +155,9 @@ enum SessionEnd {
     Rtde(#[from] ClientError),
     #[error("cannot upload the control program to {addr}: {source}")]
     Upload { addr: SocketAddr, source: std::io::Error },
-    #[error("the control program did not start within {0:?}")]
+    #[error("the control program did not start within {} ms", .0.as_millis())]
     ProgramDidNotStart(Duration),
-    #[error("no state from the controller for {0:?}")]
+    #[error("no state from the controller for {} ms", .0.as_millis())]
     Stalled(Duration),
     #[error("stopping")]
     Stopping,
@@ -362,7 +362,7 @@ impl Worker {
             let since = session.last_state.elapsed();
             if !fresh && since > self.config.state_timeout {
                 if self.stream.is_some() {
-                    self.abandon(format!("controller data stalled for {since:?}"));
+                    self.abandon(format!("controller data stalled for {} ms", since.as_millis()));
                 }
                 if since > self.config.stall_reconnect {
                     return Err(SessionEnd::Stalled(since));
