@@ -10,6 +10,10 @@ pub mod type_names {
     pub const TEXT: &str = "cellflow/Text";
     pub const TICK: &str = "cellflow/Tick";
     pub const MESH: &str = "cellflow/Mesh";
+    /// K binary masks over one image with their descriptors ([`crate::MaskSetView`]).
+    pub const MASK_SET: &str = "cellflow/MaskSet";
+    /// A PNG or JPEG file's bytes ([`crate::EncodedImageView`]).
+    pub const ENCODED_IMAGE: &str = "cellflow/EncodedImage";
     /// A small serde payload (JSON) whose own schema name travels in the message.
     pub const STRUCTURED: &str = "cellflow/Structured";
     /// Structured schema of [`crate::OccupancyGridMsg`].
@@ -20,6 +24,8 @@ pub mod type_names {
     pub const ROBOT_STATE: &str = "cellflow/RobotState";
     /// Structured schema of [`crate::GeometricElementsMsg`].
     pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
+    /// Structured schema of [`crate::MarkSetMsg`]: the numbered marks a planner sees.
+    pub const MARK_SET: &str = "cellflow/MarkSet";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
@@ -36,10 +42,12 @@ pub enum MessageKind {
     Tick,
     Structured,
     Mesh,
+    MaskSet,
+    EncodedImage,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 9] = [
+    pub const ALL: [MessageKind; 11] = [
         MessageKind::Image,
         MessageKind::CameraInfo,
         MessageKind::RgbdFrame,
@@ -49,6 +57,8 @@ impl MessageKind {
         MessageKind::Tick,
         MessageKind::Structured,
         MessageKind::Mesh,
+        MessageKind::MaskSet,
+        MessageKind::EncodedImage,
     ];
 
     pub fn type_name(self) -> &'static str {
@@ -62,6 +72,8 @@ impl MessageKind {
             MessageKind::Tick => type_names::TICK,
             MessageKind::Structured => type_names::STRUCTURED,
             MessageKind::Mesh => type_names::MESH,
+            MessageKind::MaskSet => type_names::MASK_SET,
+            MessageKind::EncodedImage => type_names::ENCODED_IMAGE,
         }
     }
 
@@ -81,6 +93,8 @@ impl MessageKind {
             MessageKind::Tick => 7,
             MessageKind::Structured => 8,
             MessageKind::Mesh => 9,
+            MessageKind::MaskSet => 10,
+            MessageKind::EncodedImage => 11,
         }
     }
 

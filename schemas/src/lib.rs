@@ -10,21 +10,27 @@
 //! `RgbdFrameView::parse`, ...). A truncated buffer or a header whose lengths lie is a
 //! [`WireError`], never a panic or an out-of-bounds read; after that, accessors are infallible.
 //!
+//! Segmentation masks have a binary kind of their own, `cellflow/MaskSet` ([`mask_set`]), and
+//! image files for clients outside cellflow travel as `cellflow/EncodedImage`.
+//!
 //! Every type has a stable name (`cellflow/Image`, ...) that graph files and port specs use.
 //!
 //! Messages that more than one operator family reads live here too, whatever their wire kind:
 //! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/RobotState` and
-//! `cellflow/GeometricElements`, with their decoded values where families share them
+//! `cellflow/GeometricElements`, the numbered marks of a marked image (`cellflow/MarkSet`), with their decoded values where families share them
 //! ([`Trajectory`]) and the checked field readers they decode with ([`fields`]).
 
 pub mod affordance;
 mod buffer;
 mod camera_info;
 mod clock;
+mod encoded_image;
 pub mod fields;
 mod geometric_elements;
 mod image;
 mod kind;
+mod mark_set;
+pub mod mask_set;
 mod mesh;
 mod occupancy_grid;
 mod point_cloud;
@@ -41,10 +47,13 @@ pub use affordance::AffordanceLabel;
 pub use buffer::{HeapBuffer, MessageBuf, Storage};
 pub use camera_info::{CameraInfo, CameraInfoView, Distortion, Intrinsics};
 pub use clock::monotonic_ns;
+pub use encoded_image::{EncodedImage, EncodedImageView, ImageFormat};
 pub use fields::{FieldError, PoseMsg};
 pub use geometric_elements::{ContactMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg};
 pub use image::{Encoding, Image, ImageMeta, ImageRef, ImageView};
 pub use kind::{MessageKind, type_names};
+pub use mark_set::{FineViewMsg, FineViewSource, MarkMsg, MarkSetMsg, MarkedImageMsg};
+pub use mask_set::{MaskProps, MaskRecord, MaskSetBuilder, MaskSetView};
 pub use mesh::{Mesh, MeshView};
 pub use occupancy_grid::OccupancyGridMsg;
 pub use point_cloud::{PointCloud, PointCloudParts, PointCloudView};

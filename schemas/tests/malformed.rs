@@ -265,6 +265,49 @@ fn lying_meta_blocks() {
     assert_err("pose", "zero quaternion", MessageKind::Pose, &lie);
 }
 
+/// Mask sets: counts, flags and sizes in the meta block that do not match the sections.
+#[test]
+fn lying_mask_set_metas() {
+    // Meta: width, height, mask_count, flags (u32 each), run_count (u64).
+    for overlapping in [false, true] {
+        let msg = mask_set(overlapping);
+        let m = meta_offset(&msg);
+        let lies: Vec<(&str, Box<dyn Fn(&mut Vec<u8>)>)> = vec![
+            ("width + 1", Box::new(move |b| put_u32(b, m, 7))),
+            ("height - 1", Box::new(move |b| put_u32(b, m + 4, 3))),
+            (
+                "huge image",
+                Box::new(move |b| {
+                    put_u32(b, m, u32::MAX);
+                    put_u32(b, m + 4, u32::MAX)
+                }),
+            ),
+            (
+                "mask_count + 1",
+                Box::new(move |b| {
+                    let n = read_u32(b, m + 8);
+                    put_u32(b, m + 8, n + 1)
+                }),
+            ),
+            ("mask_count max", Box::new(move |b| put_u32(b, m + 8, u32::MAX))),
+            ("flags flipped", Box::new(move |b| put_u32(b, m + 12, if overlapping { 1 } else { 0 }))),
+            ("unknown flag", Box::new(move |b| put_u32(b, m + 12, 6))),
+            (
+                "run_count + 1",
+                Box::new(move |b| {
+                    let n = read_u64(b, m + 16);
+                    put_u64(b, m + 16, n + 1)
+                }),
+            ),
+            ("run_count overflow", Box::new(move |b| put_u64(b, m + 16, u64::MAX / 4))),
+        ];
+        for (what, lie) in lies {
+            let bad = patched(&msg, lie);
+            assert_err("mask set", what, MessageKind::MaskSet, &bad);
+        }
+    }
+}
+
 #[test]
 fn text_and_names_must_be_utf8() {
     for (name, kind, msg) in samples() {
@@ -277,6 +320,7 @@ fn text_and_names_must_be_utf8() {
                 (MessageKind::Text, 0)
                     | (MessageKind::Structured, 0)
                     | (MessageKind::Pose, 0 | 1)
+                    | (MessageKind::MaskSet | MessageKind::EncodedImage, 0)
                     | (
                         MessageKind::Image | MessageKind::CameraInfo | MessageKind::RgbdFrame | MessageKind::PointCloud,
                         0

@@ -1,13 +1,14 @@
 //! Malformed structured payloads of the messages operator families share: `cellflow/Trajectory`,
-//! `cellflow/RobotState` and `cellflow/GeometricElements`. The JSON is cut at every length, has
+//! `cellflow/RobotState`, `cellflow/GeometricElements` and `cellflow/MarkSet`. The JSON is cut at every length, has
 //! every byte changed, and has fields replaced by values of the wrong kind or shape. Each must be
 //! an error from `StructuredView::decode` or from the checked conversion ([`FieldError`], naming
 //! the field) — never a panic, never a NaN handed on.
 
 use cellflow_schemas::affordance::AffordanceLabel;
 use cellflow_schemas::{
-    ContactMsg, FaceMsg, FieldError, GeometricElementsMsg, MotionState, ObjectElementsMsg, PoseMsg, RobotStateMsg,
-    Structured, StructuredView, TrajectoryMsg, WaypointMsg, type_names,
+    ContactMsg, FaceMsg, FieldError, FineViewMsg, FineViewSource, GeometricElementsMsg, MarkMsg, MarkSetMsg,
+    MarkedImageMsg, MotionState, ObjectElementsMsg, PoseMsg, RobotStateMsg, Structured, StructuredView, TrajectoryMsg,
+    WaypointMsg, type_names,
 };
 use serde_json::{Value, json};
 
@@ -50,6 +51,29 @@ fn geometric_elements() -> GeometricElementsMsg {
     }
 }
 
+fn mark_set() -> MarkSetMsg {
+    let mark = |id: u32, area: u64, class: Option<&str>| MarkMsg {
+        id,
+        mask: id - 1,
+        bbox: [4, 8, 20, 10],
+        centroid: [13.5, 12.0],
+        label_point: [13, 12],
+        area,
+        level: 6,
+        class: class.map(str::to_string),
+        confidence: class.map(|_| 0.75),
+    };
+    MarkSetMsg {
+        image: MarkedImageMsg { frame_id: "roi/4".into(), stamp_ns: 10, width: 32, height: 24 },
+        fine_view: Some(FineViewMsg {
+            parent_mark: 4,
+            parent_image: MarkedImageMsg { frame_id: "camera".into(), stamp_ns: 10, width: 640, height: 480 },
+            source: FineViewSource::Crop { crop: [300, 200, 16, 12] },
+        }),
+        marks: vec![mark(1, 150, Some("workstation")), mark(2, 40, None)],
+    }
+}
+
 /// Decodes `json` as the payload of a `schema` message and runs the checked conversions a
 /// consumer runs (poses, waypoints). `Ok` only when everything is valid.
 fn check(schema: &str, json: &[u8]) -> Result<(), String> {
@@ -73,6 +97,10 @@ fn check(schema: &str, json: &[u8]) -> Result<(), String> {
             }
             poses.into_iter().try_for_each(|(p, field)| p.to_isometry(field).map(drop)).map_err(|e| text(&e))
         }
+        type_names::MARK_SET => {
+            let m: MarkSetMsg = view.decode(schema).map_err(|e| text(&e))?;
+            m.validate().map_err(|e| text(&e))
+        }
         other => panic!("no sample for {other}"),
     }
 }
@@ -82,6 +110,7 @@ fn samples() -> Vec<(&'static str, Vec<u8>)> {
         (type_names::TRAJECTORY, serde_json::to_vec(&trajectory()).unwrap()),
         (type_names::ROBOT_STATE, serde_json::to_vec(&robot_state()).unwrap()),
         (type_names::GEOMETRIC_ELEMENTS, serde_json::to_vec(&geometric_elements()).unwrap()),
+        (type_names::MARK_SET, serde_json::to_vec(&mark_set()).unwrap()),
     ]
 }
 
@@ -100,6 +129,9 @@ fn samples_round_trip() {
     let back: GeometricElementsMsg =
         StructuredView::parse(&msg).unwrap().decode(type_names::GEOMETRIC_ELEMENTS).unwrap();
     assert_eq!(back, geometric_elements());
+    let msg = Structured::encode(type_names::MARK_SET, &mark_set(), 3).unwrap();
+    let back: MarkSetMsg = StructuredView::parse(&msg).unwrap().decode(type_names::MARK_SET).unwrap();
+    assert_eq!(back, mark_set());
 }
 
 #[test]
@@ -176,6 +208,18 @@ fn fields_of_the_wrong_kind_or_shape_are_errors() {
             &["world_from_tcp_observed", "translation"],
             json!("origin"),
         ),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "0", "id"], json!(-1)),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "1", "id"], json!(1)),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "1", "area"], json!(151)),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "0", "bbox"], json!([30, 0, 5, 5])),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "0", "bbox"], json!([0, 0, 5])),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "0", "label_point"], json!([0, 0])),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "0", "centroid"], json!([0.0, "x"])),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "0", "confidence"], json!(-0.5)),
+        (type_names::MARK_SET, json!(mark_set()), &["marks", "1", "mask"], json!(0)),
+        (type_names::MARK_SET, json!(mark_set()), &["image", "width"], json!(10)),
+        (type_names::MARK_SET, json!(mark_set()), &["fine_view", "source"], json!("telepathy")),
+        (type_names::MARK_SET, json!(mark_set()), &["fine_view", "crop"], json!([630, 470, 16, 12])),
     ];
     for (schema, mut value, path, with) in cases {
         replace(&mut value, path, with.clone());

@@ -41,7 +41,9 @@ fn type_names_are_stable() {
             "cellflow/Text",
             "cellflow/Tick",
             "cellflow/Structured",
-            "cellflow/Mesh"
+            "cellflow/Mesh",
+            "cellflow/MaskSet",
+            "cellflow/EncodedImage"
         ]
     );
     for kind in MessageKind::ALL {
