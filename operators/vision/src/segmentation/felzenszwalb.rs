@@ -1,0 +1,173 @@
+//! Graph-based segmentation of Felzenszwalb and Huttenlocher, "Efficient Graph-Based Image
+//! Segmentation", IJCV 59(2), 2004: Kruskal's order over the 8-connected pixel graph, merging
+//! two components when the edge between them is no heavier than either one's internal
+//! difference plus `k / |C|`; then components under `min_size` pixels are merged along the
+//! lightest remaining edges (their section 4.1 post-processing).
+//!
+//! Edges are sorted by a counting sort on weights quantised to 1/64 of a colour unit, so the
+//! sort is linear in the number of edges.
+
+use super::rgbd_image::PixelCues;
+
+/// Union–find over pixels with each root's size and internal difference.
+pub(crate) struct DisjointSets {
+    parent: Vec<u32>,
+    size: Vec<u32>,
+    internal: Vec<f32>,
+}
+
+impl DisjointSets {
+    pub(crate) fn new(n: usize) -> DisjointSets {
+        DisjointSets { parent: (0..n as u32).collect(), size: vec![1; n], internal: vec![0.0; n] }
+    }
+
+    pub(crate) fn find(&mut self, mut x: u32) -> u32 {
+        while self.parent[x as usize] != x {
+            let grand = self.parent[self.parent[x as usize] as usize];
+            self.parent[x as usize] = grand;
+            x = grand;
+        }
+        x
+    }
+
+    /// Joins the sets of roots `a` and `b`; the internal difference becomes `w` (the edge that
+    /// joined them is the heaviest of their minimum spanning tree so far, as edges come sorted).
+    fn union(&mut self, a: u32, b: u32, w: f32) -> u32 {
+        let (big, small) = if self.size[a as usize] >= self.size[b as usize] { (a, b) } else { (b, a) };
+        self.parent[small as usize] = big;
+        self.size[big as usize] += self.size[small as usize];
+        self.internal[big as usize] = w;
+        big
+    }
+}
+
+/// One edge of the pixel graph.
+#[derive(Clone, Copy, Debug)]
+struct Edge {
+    a: u32,
+    b: u32,
+    w: f32,
+}
+
+/// Quantisation of weights for the counting sort.
+const BUCKETS_PER_UNIT: f32 = 64.0;
+const MAX_BUCKET: usize = 1 << 16;
+
+/// The 8-connected edges (right, down, down-right, down-left), sorted by weight.
+fn sorted_edges(cues: &PixelCues) -> Vec<Edge> {
+    let (w, h) = (cues.width, cues.height);
+    let mut edges = Vec::with_capacity(w * h * 4);
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            let mut push = |q: usize| edges.push(Edge { a: p as u32, b: q as u32, w: cues.edge_weight(p, q) });
+            if x + 1 < w {
+                push(p + 1);
+            }
+            if y + 1 < h {
+                push(p + w);
+                if x + 1 < w {
+                    push(p + w + 1);
+                }
+                if x > 0 {
+                    push(p + w - 1);
+                }
+            }
+        }
+    }
+    let bucket = |e: &Edge| ((e.w * BUCKETS_PER_UNIT) as usize).min(MAX_BUCKET - 1);
+    let mut counts = vec![0u32; MAX_BUCKET + 1];
+    for e in &edges {
+        counts[bucket(e) + 1] += 1;
+    }
+    for i in 1..counts.len() {
+        counts[i] += counts[i - 1];
+    }
+    let mut sorted = vec![Edge { a: 0, b: 0, w: 0.0 }; edges.len()];
+    for e in edges {
+        let slot = &mut counts[bucket(&e)];
+        sorted[*slot as usize] = e;
+        *slot += 1;
+    }
+    sorted
+}
+
+/// Segments the pixels: returns the union–find (each pixel's component is `find(pixel)`).
+pub(crate) fn segment(cues: &PixelCues, k: f32, min_size: u32) -> DisjointSets {
+    let n = cues.width * cues.height;
+    let edges = sorted_edges(cues);
+    let mut sets = DisjointSets::new(n);
+    for e in &edges {
+        let (a, b) = (sets.find(e.a), sets.find(e.b));
+        if a == b {
+            continue;
+        }
+        let threshold = |r: u32| sets.internal[r as usize] + k / sets.size[r as usize] as f32;
+        if e.w <= threshold(a).min(threshold(b)) {
+            sets.union(a, b, e.w);
+        }
+    }
+    for e in &edges {
+        let (a, b) = (sets.find(e.a), sets.find(e.b));
+        if a != b && (sets.size[a as usize] < min_size || sets.size[b as usize] < min_size) {
+            let w = sets.internal[a as usize].max(sets.internal[b as usize]);
+            sets.union(a, b, w);
+        }
+    }
+    sets
+}
+
+/// Component labels `0..count` per pixel from a union–find, numbered in scan order.
+pub(crate) fn labels_of(sets: &mut DisjointSets, n: usize) -> (Vec<u32>, usize) {
+    let mut id = vec![u32::MAX; n];
+    let mut labels = vec![0u32; n];
+    let mut count = 0u32;
+    for (p, label) in labels.iter_mut().enumerate() {
+        let r = sets.find(p as u32) as usize;
+        if id[r] == u32::MAX {
+            id[r] = count;
+            count += 1;
+        }
+        *label = id[r];
+    }
+    (labels, count as usize)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::segmentation::rgbd_image::{CueWeights, RgbdImage};
+
+    #[test]
+    fn two_flat_halves_are_two_components() {
+        let (w, h) = (40, 20);
+        let rgb: Vec<[u8; 3]> = (0..w * h).map(|i| if i % w < 20 { [200, 40, 40] } else { [40, 40, 200] }).collect();
+        let image = RgbdImage { width: w, height: h, rgb: &rgb, depth_m: None, intrinsics: None };
+        let cues = PixelCues::new(&image, 0.8, CueWeights::default());
+        // The smoothed step is a ramp of a few columns; each would be a sliver of its own
+        // (20 px) without the minimum size.
+        let mut sets = segment(&cues, 300.0, 50);
+        let (labels, count) = labels_of(&mut sets, w * h);
+        assert_eq!(count, 2);
+        assert_ne!(labels[0], labels[w - 1]);
+        assert_eq!(labels[0], labels[(h - 1) * w + 17]);
+    }
+
+    #[test]
+    fn a_depth_step_splits_one_colour() {
+        let (w, h) = (40, 20);
+        let rgb = vec![[120u8, 120, 120]; w * h];
+        let depth: Vec<f32> = (0..w * h).map(|i| if i % w < 20 { 1.0 } else { 2.0 }).collect();
+        let image = RgbdImage { width: w, height: h, rgb: &rgb, depth_m: Some(&depth), intrinsics: None };
+        let cues = PixelCues::new(&image, 0.8, CueWeights::default());
+        let mut sets = segment(&cues, 300.0, 50);
+        let (labels, count) = labels_of(&mut sets, w * h);
+        assert_eq!(count, 2);
+        assert_ne!(labels[0], labels[w - 1]);
+        // Without depth the same image is one component.
+        let image = RgbdImage { depth_m: None, ..image };
+        let cues = PixelCues::new(&image, 0.8, CueWeights::default());
+        let mut sets = segment(&cues, 300.0, 50);
+        assert_eq!(labels_of(&mut sets, w * h).1, 1);
+    }
+}
