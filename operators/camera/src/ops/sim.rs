@@ -1,20 +1,23 @@
-//! The `camera/sim` source: renders a scene file's frames along its camera path and emits them
-//! as `cellflow/RgbdFrame` (rgb8 + depth16 + label16 ground-truth labels + ground-truth pose).
+//! The `camera/sim` source: renders a scene file's frames along its camera path (or from one of
+//! its fixed viewpoints) and emits them as `cellflow/RgbdFrame` (rgb8 + depth16 + label16
+//! ground-truth labels + ground-truth pose). With `instances: true` it also emits the
+//! ground-truth instance and part ids of each frame as label16 images.
 
 use std::time::{Duration, Instant};
 
-use cellflow_api::schemas::{Encoding, RgbdFrame, type_names};
+use cellflow_api::schemas::{Encoding, Image, RgbdFrame, type_names};
 use cellflow_api::{
     InitContext, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
     ParamType, Params, PortSpec, PortType, SourceState,
 };
 use nalgebra::Isometry3;
 
-use crate::sim::Scene;
+use crate::sim::{Scene, TOP_DOWN};
 
 pub struct SimCamera {
     scene: Scene,
     poses: Vec<Isometry3<f64>>,
+    instances: bool,
     next: usize,
     period: Option<Duration>,
     started: Option<Instant>,
@@ -40,6 +43,16 @@ impl Operator for SimCamera {
             PortType::Named(type_names::RGBD_FRAME),
             "colour (rgb8) + noisy depth (depth16) + ground-truth labels (label16) and world_from_camera",
         ))
+        .output(PortSpec::new(
+            "instances",
+            PortType::Named(type_names::IMAGE),
+            "ground-truth instance per pixel (label16: object index + 1, 0 = nothing), with `instances: true`",
+        ))
+        .output(PortSpec::new(
+            "parts",
+            PortType::Named(type_names::IMAGE),
+            "ground-truth part (solid) per pixel (label16: part index + 1), with `instances: true`",
+        ))
         .param(ParamSpec::required("scene", ParamType::Path, "scene YAML (see graphs/scenes/cell.yaml)"))
         .param(ParamSpec::with_default(
             "frames",
@@ -56,6 +69,19 @@ impl Operator for SimCamera {
             "frames per second; 0 = as fast as the graph takes them",
         ))
         .param(ParamSpec::with_default("noise", ParamType::Bool, true, "apply the scene's sensor model"))
+        .param(ParamSpec::with_default(
+            "viewpoint",
+            ParamType::String,
+            "",
+            "a fixed view instead of the path: `top-down` or a name from the scene's camera.viewpoints \
+             (frames default to 1)",
+        ))
+        .param(ParamSpec::with_default(
+            "instances",
+            ParamType::Bool,
+            false,
+            "also emit ground-truth instance and part images on `instances` and `parts`",
+        ))
     }
 
     fn new(params: &Params, _ctx: &InitContext) -> Result<SimCamera, OperatorError> {
@@ -74,9 +100,27 @@ impl Operator for SimCamera {
         if matches!(params.bool("noise"), Ok(false)) {
             scene.noise = scene.noise.clean();
         }
+        let poses = match params.opt_str("viewpoint") {
+            None => scene.trajectory(),
+            Some(name) => {
+                let pose = scene.viewpoint(name).ok_or_else(|| {
+                    let mut names: Vec<&str> = scene.viewpoints.keys().map(String::as_str).collect();
+                    names.push(TOP_DOWN);
+                    OperatorError::BadInput(format!(
+                        "viewpoint `{name}` is not in {} (it has {})",
+                        path.display(),
+                        names.join(", ")
+                    ))
+                })?;
+                let frames = if count(params, "frames")? > 0 { scene.frames } else { 1 };
+                scene.frames = frames;
+                vec![pose; frames]
+            }
+        };
         let fps = params.f64("fps").unwrap_or(0.0);
         Ok(SimCamera {
-            poses: scene.trajectory(),
+            poses,
+            instances: matches!(params.bool("instances"), Ok(true)),
             scene,
             next: 0,
             period: (fps > 0.0).then(|| Duration::from_secs_f64(1.0 / fps)),
@@ -125,6 +169,16 @@ impl Operator for SimCamera {
                     Some(bytemuck::cast_slice(&frame.labels)),
                 )?;
         out.send("rgbd", message)?;
+        if self.instances {
+            let (w, h) = (self.scene.intrinsics.width, self.scene.intrinsics.height);
+            for (port, ids) in [("instances", &frame.instances), ("parts", &frame.parts)] {
+                let image = Image::new(w, h, Encoding::Label16)
+                    .frame_id("camera")
+                    .timestamp_ns(frame.timestamp_ns)
+                    .build_from(bytemuck::cast_slice(ids))?;
+                out.send(port, image)?;
+            }
+        }
         self.next += 1;
         out.progress(self.next as u64, Some(self.poses.len() as u64));
         Ok(if self.next >= self.poses.len() { SourceState::Done } else { SourceState::Continue })

@@ -22,6 +22,15 @@ pub struct SimFrame {
     pub depth: Vec<u16>,
     /// Ground-truth class ids of the exact view (0 = nothing).
     pub labels: Vec<u16>,
+    /// Ground-truth instances: index into [`Scene::objects`] + 1 (0 = nothing).
+    pub instances: Vec<u16>,
+    /// Ground-truth parts (the solids objects are made of): index into [`Scene::parts`] + 1.
+    pub parts: Vec<u16>,
+}
+
+/// An index as a 16-bit id, `u32::MAX` (nothing) as 0; ids past 65534 saturate.
+fn id16(index: u32) -> u16 {
+    if index == u32::MAX { 0 } else { (index + 1).min(u16::MAX as u32) as u16 }
 }
 
 /// The first time stamp of a simulated sequence (as the sample data: 2023-11-14).
@@ -45,6 +54,8 @@ impl Scene {
             colour,
             depth,
             labels: exact.labels,
+            instances: exact.objects.iter().map(|&o| id16(o)).collect(),
+            parts: exact.parts.iter().map(|&p| id16(p)).collect(),
         }
     }
 

@@ -6,7 +6,8 @@
 //! - `render.rs`: exact ray casting, rows split across threads ([`Scene::render_exact`]);
 //! - [`SensorNoise`] (`noise.rs`): σ = k·z² axial noise, dropout, holes at depth edges, range,
 //!   quantisation, all seeded;
-//! - [`CameraPath`] (`path.rs`): orbit or waypoints;
+//! - [`CameraPath`] (`path.rs`): orbit or waypoints; fixed [`Viewpoint`]s (named in the scene
+//!   file, e.g. an arm-mounted camera, or the built-in `top-down` view of the whole room);
 //! - `ground_truth.rs`: frames with their pose and labels ([`Scene::frame`]), the scene mesh
 //!   (PLY), object boxes (JSON) and [`Scene::write_sequence`] in the TUM RGB-D layout, which
 //!   `camera/replay` and Open3D read;
@@ -25,9 +26,9 @@ mod scene;
 pub use geometry::{CYLINDER_SEGMENTS, Hit, Solid};
 pub use ground_truth::{FIRST_STAMP_NS, ObjectBox, SceneMesh, SimFrame, SimWriteError};
 pub use noise::SensorNoise;
-pub use path::{CameraPath, Facing, Orbit, Waypoint, look_at};
+pub use path::{CameraPath, Facing, Orbit, Viewpoint, Waypoint, look_at, look_at_with_up};
 pub use render::ExactView;
-pub use scene::{Scene, SceneError, SceneObject, ScenePart, Texture};
+pub use scene::{Scene, SceneError, SceneObject, ScenePart, TOP_DOWN, Texture};
 
 #[cfg(test)]
 mod tests;

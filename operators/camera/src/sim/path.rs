@@ -50,11 +50,40 @@ pub struct Waypoint {
     pub look_at: [f64; 3],
 }
 
+/// A fixed camera pose of a scene (an arm-mounted camera's view, a view from above): where it
+/// is, what it looks at, and which world direction is up in the image (default world z, which
+/// must then not be the viewing direction).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Viewpoint {
+    pub position: [f64; 3],
+    pub look_at: [f64; 3],
+    #[serde(default)]
+    pub up: Option<[f64; 3]>,
+}
+
+impl Viewpoint {
+    /// The camera pose (world_from_camera); `None` when the view is degenerate.
+    pub fn pose(&self) -> Option<Isometry3<f64>> {
+        let up = self.up.map_or(Vector3::z(), Vector3::from);
+        if !self.position.iter().chain(&self.look_at).chain(up.iter()).all(|v| v.is_finite()) {
+            return None;
+        }
+        look_at_with_up(&Point3::from(self.position), &Point3::from(self.look_at), &up)
+    }
+}
+
 /// A camera at `eye` looking at `target`, image rows going down (world z up). `None` when the
 /// view is vertical or the points coincide.
 pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>) -> Option<Isometry3<f64>> {
+    look_at_with_up(eye, target, &Vector3::z())
+}
+
+/// A camera at `eye` looking at `target` with `up` pointing up the image (rows going down).
+/// `None` when `up` is along the view or the points coincide.
+pub fn look_at_with_up(eye: &Point3<f64>, target: &Point3<f64>, up: &Vector3<f64>) -> Option<Isometry3<f64>> {
     let forward = (target - eye).try_normalize(1e-9)?;
-    let right = forward.cross(&Vector3::z()).try_normalize(1e-6)?;
+    let right = forward.cross(up).try_normalize(1e-6)?;
     let down = forward.cross(&right);
     let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[right, down, forward]));
     Some(Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rotation)))

@@ -17,6 +17,8 @@ pub struct ExactView {
     pub labels: Vec<u16>,
     /// Index into [`Scene::objects`] of the object hit, `u32::MAX` for none.
     pub objects: Vec<u32>,
+    /// Index into [`Scene::parts`] of the solid hit, `u32::MAX` for none.
+    pub parts: Vec<u32>,
 }
 
 /// Texel size of every surface texture.
@@ -62,6 +64,7 @@ impl Scene {
             depth: vec![0.0; w * h],
             labels: vec![0; w * h],
             objects: vec![u32::MAX; w * h],
+            parts: vec![u32::MAX; w * h],
         };
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(h.max(1));
         let rows_per = h.div_ceil(threads);
@@ -72,17 +75,20 @@ impl Scene {
                 .zip(view.depth.chunks_mut(rows_per * w))
                 .zip(view.labels.chunks_mut(rows_per * w))
                 .zip(view.objects.chunks_mut(rows_per * w))
+                .zip(view.parts.chunks_mut(rows_per * w))
                 .enumerate();
-            for (band, (((colour, depth), labels), objects)) in bands {
+            for (band, ((((colour, depth), labels), objects), parts)) in bands {
                 scope.spawn(move || {
                     for (r, row_depth) in depth.chunks_mut(w).enumerate() {
                         let v = band * rows_per + r;
                         for (u, z) in row_depth.iter_mut().enumerate() {
                             let i = r * w + u;
-                            if let Some((t, object, colour_rgb)) = self.cast(world_from_camera, u, v) {
+                            if let Some((t, part, colour_rgb)) = self.cast(world_from_camera, u, v) {
+                                let object = self.parts[part].object;
                                 *z = t;
                                 labels[i] = self.objects[object].label;
                                 objects[i] = object as u32;
+                                parts[i] = part as u32;
                                 colour[i * 3..i * 3 + 3].copy_from_slice(&colour_rgb);
                             }
                         }
@@ -93,7 +99,7 @@ impl Scene {
         view
     }
 
-    /// The ray of pixel (u, v): its first hit as (camera z, object, colour).
+    /// The ray of pixel (u, v): its first hit as (camera z, part, colour).
     fn cast(&self, world_from_camera: &Isometry3<f64>, u: usize, v: usize) -> Option<(f64, usize, [u8; 3])> {
         let k = self.intrinsics;
         // A ray with unit camera z: its parameter is the depth.
@@ -101,15 +107,16 @@ impl Scene {
         let dir = world_from_camera.rotation * ray;
         let origin = Point3::from(world_from_camera.translation.vector);
         let mut best: Option<(super::geometry::Hit, usize)> = None;
-        for part in &self.parts {
+        for (index, part) in self.parts.iter().enumerate() {
             if let Some(hit) = part.solid.intersect(&origin, &dir)
                 && best.is_none_or(|(b, _)| hit.t < b.t)
             {
-                best = Some((hit, part.object));
+                best = Some((hit, index));
             }
         }
-        let (hit, object) = best?;
+        let (hit, part) = best?;
+        let object = self.parts[part].object;
         let o = &self.objects[object];
-        Some((hit.t, object, texture_colour(o.colour, o.texture, object, hit.surface, &hit.normal)))
+        Some((hit.t, part, texture_colour(o.colour, o.texture, object, hit.surface, &hit.normal)))
     }
 }

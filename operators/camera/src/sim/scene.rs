@@ -23,11 +23,15 @@
 //!   path:
 //!     orbit: { centre: [3.0, 2.5], radius: 0.6, height: 1.3, pitch_deg: 20, sweep_deg: 360, facing: outward }
 //!     # or waypoints: [ { position: [x, y, z], look_at: [x, y, z] }, ... ]
+//!   viewpoints:                                 # fixed views `camera/sim` can take instead of the path
+//!     arm: { position: [1.1, 3.4, 1.6], look_at: [1.1, 4.3, 0.9] }   # up: [x, y, z] optional
+//!     # `top-down` is built in: straight down at the whole room (or every object), north up
 //! sensor: { depth_scale: 5000, noise_k: 0.0015, dropout: 0.005, edge_holes: 0.6, seed: 7 }
 //! ```
 //!
 //! World frame: z up, metres; the floor is the plane z = 0.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use cellflow_schemas::Intrinsics;
@@ -35,7 +39,8 @@ use serde::Deserialize;
 
 use super::geometry::Solid;
 use super::noise::SensorNoise;
-use super::path::CameraPath;
+use super::path::{CameraPath, Viewpoint};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// Why a scene file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -123,6 +128,8 @@ struct CameraFile {
     #[serde(default = "default_fps")]
     fps: f64,
     path: CameraPath,
+    #[serde(default)]
+    viewpoints: BTreeMap<String, Viewpoint>,
 }
 
 fn default_width() -> u32 {
@@ -184,8 +191,13 @@ pub struct Scene {
     pub frames: usize,
     pub fps: f64,
     pub path: CameraPath,
+    /// Named fixed views of the scene file (`camera.viewpoints`); `top-down` is built in.
+    pub viewpoints: BTreeMap<String, Viewpoint>,
     pub noise: SensorNoise,
 }
+
+/// The name of the built-in view from above.
+pub const TOP_DOWN: &str = "top-down";
 
 impl Scene {
     /// Reads and checks a scene file.
@@ -318,6 +330,17 @@ impl Scene {
             return Err(invalid("camera.fps".into(), format!("{} is not a positive rate", c.fps)));
         }
         c.path.validate().map_err(|(field, reason)| invalid(format!("camera.path.{field}"), reason))?;
+        for (name, view) in &c.viewpoints {
+            if name == TOP_DOWN {
+                return Err(invalid(format!("camera.viewpoints.{name}"), "`top-down` is built in".into()));
+            }
+            if view.pose().is_none() {
+                return Err(invalid(
+                    format!("camera.viewpoints.{name}"),
+                    "look_at must differ from position, and `up` must not be the viewing direction".into(),
+                ));
+            }
+        }
         file.sensor.validate().map_err(|(field, reason)| invalid(format!("sensor.{field}"), reason))?;
 
         Ok(Scene {
@@ -329,8 +352,35 @@ impl Scene {
             frames: c.frames,
             fps: c.fps,
             path: c.path.clone(),
+            viewpoints: c.viewpoints.clone(),
             noise: file.sensor,
         })
+    }
+
+    /// The pose of the fixed view `name`: one of the scene file's `camera.viewpoints`, or
+    /// [`TOP_DOWN`], straight down over the middle of every solid's bounds from high enough that
+    /// their extent on the floor (z = 0) fits the image with a 5 % margin (what stands taller
+    /// looks larger), image x along world x and image up along world y.
+    pub fn viewpoint(&self, name: &str) -> Option<Isometry3<f64>> {
+        if name != TOP_DOWN {
+            return self.viewpoints.get(name).and_then(Viewpoint::pose);
+        }
+        let (mut min, mut max) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for o in &self.objects {
+            for k in 0..3 {
+                min[k] = min[k].min(o.min[k]);
+                max[k] = max[k].max(o.max[k]);
+            }
+        }
+        let k = self.intrinsics;
+        let half = [(max[0] - min[0]) / 2.0, (max[1] - min[1]) / 2.0];
+        // Distance at which each half extent fills half the image, plus the margin.
+        let distance = 1.05 * (half[0] * k.fx / (k.width as f64 / 2.0)).max(half[1] * k.fy / (k.height as f64 / 2.0));
+        let eye = Vector3::new((min[0] + max[0]) / 2.0, (min[1] + max[1]) / 2.0, distance);
+        // Camera axes in the world: x right = +x, y down = -y, z forward = -z.
+        let axes = Matrix3::from_columns(&[Vector3::x(), -Vector3::y(), -Vector3::z()]);
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(axes));
+        Some(Isometry3::from_parts(Translation3::from(eye), rotation))
     }
 
     /// The class name of a label id (`None` for 0 or an unknown id).

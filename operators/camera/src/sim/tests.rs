@@ -6,6 +6,8 @@ use std::path::Path;
 use nalgebra::{Point3, Vector3};
 
 use super::*;
+use cellflow_api::Operator;
+
 use crate::ops::sim::SimCamera;
 
 const SMALL: &str = r#"
@@ -217,4 +219,66 @@ fn the_bundled_sequence_is_what_the_generator_writes() {
         assert!(images.colour == frame.colour, "frame {i}: colour differs");
         assert_eq!(images.labels.as_deref(), Some(&frame.labels[..]), "frame {i}: labels differ");
     }
+}
+
+#[test]
+fn instances_and_parts_name_the_hit_and_default_off() {
+    let scene = small();
+    let pose = scene.trajectory()[0];
+    let exact = scene.render_exact(&pose);
+    let frame = scene.frame(0, &pose);
+    for i in 0..frame.instances.len() {
+        assert_eq!(frame.instances[i] as u32, exact.objects[i] + 1);
+        let part = frame.parts[i] as usize - 1;
+        assert_eq!(scene.parts[part].object as u32, exact.objects[i], "pixel {i}: the part is of the object");
+    }
+    // The operator emits them only when asked.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("small.yaml");
+    std::fs::write(&path, SMALL).unwrap();
+    let spec = SimCamera::spec();
+    for (instances, outputs) in [(false, 1), (true, 3)] {
+        let params = spec.default_params().with("scene", path.to_str().unwrap()).with("instances", instances);
+        let mut op = SimCamera::new(&params, &cellflow_api::InitContext::new("cam")).unwrap();
+        let mut rec = cellflow_api::harness::RecordingEmitter::default();
+        op.poll_source(&mut rec.outputs(&spec)).unwrap();
+        assert_eq!(rec.sent.len(), outputs);
+    }
+}
+
+#[test]
+fn the_top_down_view_sees_the_whole_floor_and_named_viewpoints_are_checked() {
+    let scene = small();
+    let pose = scene.viewpoint(TOP_DOWN).unwrap();
+    // Straight down, image up = world +y.
+    assert!((pose.rotation * Vector3::z() + Vector3::z()).norm() < 1e-12);
+    assert!((pose.rotation * Vector3::y() + Vector3::y()).norm() < 1e-12);
+    let exact = scene.render_exact(&pose);
+    let k = scene.intrinsics;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let floor = scene.objects.iter().position(|o| o.name == "floor").unwrap() as u32;
+    // The image corners are floor or walls; the chairs are seen from above.
+    let centre_depth = exact.depth[(h / 2) * w + w / 2];
+    assert!((centre_depth - pose.translation.vector.z).abs() < 1e-9, "the centre sees the floor at z = 0");
+    assert!(exact.objects.contains(&floor));
+    for name in ["chair_a", "chair_b"] {
+        let o = scene.objects.iter().position(|o| o.name == name).unwrap() as u32;
+        assert!(exact.objects.contains(&o), "{name} is in the top-down view");
+    }
+    assert!(scene.viewpoint("nowhere").is_none());
+    let with_view = SMALL.replace(
+        "  frames: 4\n",
+        "  frames: 4\n  viewpoints:\n    arm: { position: [1.2, 1.4, 1.0], look_at: [1.2, 2.2, 0.25] }\n",
+    );
+    let scene = Scene::parse(&with_view, Path::new("v.yaml")).unwrap();
+    let arm = scene.viewpoint("arm").unwrap();
+    assert!((arm.translation.vector - Vector3::new(1.2, 1.4, 1.0)).norm() < 1e-12);
+    let vertical = SMALL.replace(
+        "  frames: 4\n",
+        "  frames: 4\n  viewpoints:\n    down: { position: [1.0, 1.0, 2.0], look_at: [1.0, 1.0, 0.0] }\n",
+    );
+    let err = Scene::parse(&vertical, Path::new("v.yaml")).unwrap_err().to_string();
+    assert!(err.contains("camera.viewpoints.down"), "{err}");
+    let fixed = vertical.replace("look_at: [1.0, 1.0, 0.0] }", "look_at: [1.0, 1.0, 0.0], up: [0.0, 1.0, 0.0] }");
+    assert!(Scene::parse(&fixed, Path::new("v.yaml")).unwrap().viewpoint("down").is_some());
 }
