@@ -2,10 +2,11 @@
 //! granularity slider (§3.2.3), levels 1 (a few large regions) to 6 (parts).
 //!
 //! The method is hierarchical graph-based RGB-D segmentation:
-//! 1. level 6 is Felzenszwalb–Huttenlocher's graph segmentation (IJCV 2004) of the 8-connected
+//! 1. Felzenszwalb–Huttenlocher's graph segmentation (IJCV 2004) of the 8-connected
 //!    pixel graph, with an edge weight of colour distance plus depth-discontinuity and
 //!    normal-crease terms ([`rgbd_image`], [`felzenszwalb`]);
-//! 2. levels 5..1 merge level 6's regions greedily over their adjacency graph, cheapest pair
+//!    — an over-segmentation;
+//! 2. levels 6..1 merge its regions greedily over their adjacency graph, cheapest pair
 //!    first (a binary partition tree, Salembier and Garrido 2000, as in the hierarchical
 //!    graph-based segmentation of Grundmann et al., CVPR 2010), cut at increasing costs
 //!    ([`region_merging`]);
@@ -56,8 +57,10 @@ pub struct SegmentParams {
     pub min_size_frac: f32,
     pub cues: CueWeights,
     pub region_cost: RegionCostWeights,
-    /// The cuts of levels 5, 4, 3, 2, 1 (in that order: increasing cost).
-    pub cuts: [LevelCut; 5],
+    /// The cuts of levels 6, 5, 4, 3, 2, 1 (in that order: increasing cost). Level 6 cuts the
+    /// tree too: the graph segmentation is an over-segmentation whose texture fragments
+    /// (checker squares, grain) merge before anything else.
+    pub cuts: [LevelCut; 6],
 }
 
 impl Default for SegmentParams {
@@ -69,7 +72,14 @@ impl Default for SegmentParams {
             min_size_frac: 0.0002,
             cues: CueWeights::default(),
             region_cost: RegionCostWeights::default(),
-            cuts: [cut(12.0, 0.0005), cut(25.0, 0.001), cut(45.0, 0.002), cut(80.0, 0.004), cut(140.0, 0.01)],
+            cuts: [
+                cut(8.0, 0.0003),
+                cut(14.0, 0.0005),
+                cut(22.0, 0.001),
+                cut(35.0, 0.002),
+                cut(60.0, 0.004),
+                cut(120.0, 0.01),
+            ],
         }
     }
 }
@@ -109,25 +119,17 @@ pub fn segment(image: &RgbdImage<'_>, params: &SegmentParams, levels: &[u8]) -> 
     let (finest, count) = felzenszwalb::labels_of(&mut sets, n);
     let mut partitions = Vec::new();
     let mut merger = region_merging::RegionMerger::new(&cues, &finest, count, params.region_cost);
-    // Level 6 is the graph segmentation with its slivers merged away (no merge by cost).
-    merger.cut(LevelCut { max_cost: 0.0, min_size_frac: 0.0 });
-    if levels.contains(&6) {
-        let (labels, count) = merger.labels(&finest);
-        partitions.push(LevelPartition::new(6, &labels, count));
-    }
     let coarsest = *levels.iter().min().expect("not empty");
-    if coarsest < 6 {
-        for (i, cut) in params.cuts.iter().enumerate() {
-            let level = 5 - i as u8;
-            if level < coarsest {
-                break;
-            }
-            merger.cut(*cut);
-            if levels.contains(&level) {
-                let (labels, count) = merger.labels(&finest);
-                debug_assert_eq!(count, merger.region_count());
-                partitions.push(LevelPartition::new(level, &labels, count));
-            }
+    for (i, cut) in params.cuts.iter().enumerate() {
+        let level = 6 - i as u8;
+        if level < coarsest {
+            break;
+        }
+        merger.cut(*cut);
+        if levels.contains(&level) {
+            let (labels, count) = merger.labels(&finest);
+            debug_assert_eq!(count, merger.region_count());
+            partitions.push(LevelPartition::new(level, &labels, count));
         }
     }
     partitions.sort_by_key(|p| p.level);

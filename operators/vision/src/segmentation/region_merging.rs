@@ -4,11 +4,21 @@
 //! IEEE TIP 9(4), 2000), cut at increasing merge costs — the hierarchical graph-based scheme of
 //! Grundmann et al. (CVPR 2010), with region-level RGB-D cues:
 //!
-//! `cost(A, B) = s(A, B) · (‖μ_A − μ_B‖ + jump_weight · jumps(A, B) + normal_weight · (1 − n_A·n_B))`
+//! `cost(A, B) = s(A, B) · (colour(A, B) + jump_weight · jumps(A, B) + concave_weight · concave(A, B))`
 //!
-//! where μ is the mean smoothed colour, `jumps` the fraction of boundary pixel pairs (with depth
-//! on both sides) that are depth discontinuities, n the mean normal, and
-//! `s = min(1, √(min(|A|, |B|) / size_ref))` lets small regions merge before large ones. The
+//! - `colour` compares the mean smoothed colours as chromaticity (`chroma_weight · ‖ρ_A − ρ_B‖`,
+//!   ρ = rgb / (r + g + b)) and brightness (`brightness_weight · |ln(I_A / I_B)|`): shading and
+//!   a brightness texture (a checkerboard, wood grain) change the brightness of a surface, not its
+//!   hue, so they weigh less than a change of material;
+//! - `jumps` is the fraction of boundary pixel pairs (with depth on both sides) that are depth
+//!   discontinuities;
+//! - `concave` is `1 − n_A·n_B` when the two regions meet in a concave crease and 0 when convex,
+//!   the local convexity criterion of Stein et al., "Object partitioning using local convexity"
+//!   (CVPR 2014): with normals towards the camera, the boundary is convex when
+//!   `(n_A − n_B)·(x_A − x_B) > 0` for the mean points x. Convex creases are an object's own
+//!   edges (a box's top and front), concave ones where objects meet (a box on the floor, the
+//!   floor and a wall);
+//! - `s = min(1, √(min(|A|, |B|) / size_ref))` lets small regions merge before large ones. The
 //! partition at each level is the tree cut where the next merge would cost more than the
 //! level's threshold, then regions under the level's minimum size, and slivers (thinner than
 //! [`MIN_THICKNESS_PX`], the ramps a smoothed step leaves between two regions), are merged into
@@ -32,18 +42,29 @@ pub struct LevelCut {
     pub min_size_frac: f32,
 }
 
-/// Weights of the region cost (colour-distance units).
+/// Weights of the region cost (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RegionCostWeights {
+    /// Per unit of chromaticity distance (at most √(2/3) ≈ 0.82).
+    pub chroma_weight: f32,
+    /// Per unit of |ln| brightness ratio.
+    pub brightness_weight: f32,
     pub jump_weight: f32,
-    pub normal_weight: f32,
+    /// For a concave 90° crease.
+    pub concave_weight: f32,
     /// `size_ref` as a fraction of the image.
     pub size_ref_frac: f32,
 }
 
 impl Default for RegionCostWeights {
     fn default() -> RegionCostWeights {
-        RegionCostWeights { jump_weight: 250.0, normal_weight: 20.0, size_ref_frac: 0.01 }
+        RegionCostWeights {
+            chroma_weight: 600.0,
+            brightness_weight: 30.0,
+            jump_weight: 250.0,
+            concave_weight: 80.0,
+            size_ref_frac: 0.01,
+        }
     }
 }
 
@@ -71,6 +92,8 @@ struct Region {
     sum_colour: [f64; 3],
     sum_normal: [f64; 3],
     normals: u64,
+    sum_point: [f64; 3],
+    points: u64,
     version: u32,
 }
 
@@ -133,6 +156,13 @@ impl RegionMerger {
                     r.sum_normal[k] += n[k] as f64;
                 }
             }
+            let x = cues.point[p];
+            if x[2] > 0.0 {
+                r.points += 1;
+                for k in 0..3 {
+                    r.sum_point[k] += x[k] as f64;
+                }
+            }
         }
         let mut adjacency: Vec<HashMap<u32, Boundary>> = vec![HashMap::new(); count];
         let mut add_pair = |p: usize, q: usize| {
@@ -190,20 +220,34 @@ impl RegionMerger {
         (r.normals * 2 >= r.area && len > 0.0).then(|| r.sum_normal.map(|s| s / len))
     }
 
+    fn mean_point(&self, r: u32) -> Option<[f64; 3]> {
+        let r = &self.regions[r as usize];
+        (r.points * 2 >= r.area).then(|| r.sum_point.map(|s| s / r.points as f64))
+    }
+
     /// The cost of merging regions `a` and `b` (see the module doc).
     fn cost(&self, a: u32, b: u32) -> f64 {
+        let wt = self.weights;
         let boundary = self.adjacency[a as usize][&b];
         let (ca, cb) = (self.mean_colour(a), self.mean_colour(b));
-        let colour = ((ca[0] - cb[0]).powi(2) + (ca[1] - cb[1]).powi(2) + (ca[2] - cb[2]).powi(2)).sqrt();
+        // Chromaticity and brightness, with an offset that keeps near-black colours stable.
+        let sum = |c: [f64; 3]| c[0] + c[1] + c[2] + 30.0;
+        let (sa, sb) = (sum(ca), sum(cb));
+        let chroma = (0..3).map(|k| ((ca[k] + 10.0) / sa - (cb[k] + 10.0) / sb).powi(2)).sum::<f64>().sqrt();
+        let colour = wt.chroma_weight as f64 * chroma + wt.brightness_weight as f64 * (sa / sb).ln().abs();
         let jumps = if boundary.with_depth >= 3 { boundary.jumps as f64 / boundary.with_depth as f64 } else { 0.0 };
-        let crease = match (self.mean_normal(a), self.mean_normal(b)) {
-            (Some(na), Some(nb)) => (1.0 - (na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2])).clamp(0.0, 1.0),
+        let crease = match (self.mean_normal(a), self.mean_normal(b), self.mean_point(a), self.mean_point(b)) {
+            (Some(na), Some(nb), Some(xa), Some(xb)) => {
+                let convexity: f64 = (0..3).map(|k| (na[k] - nb[k]) * (xa[k] - xb[k])).sum();
+                let bend = (1.0 - (na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2])).clamp(0.0, 1.0);
+                if convexity > 0.0 { 0.0 } else { bend }
+            }
             _ => 0.0,
         };
         let smaller = self.regions[a as usize].area.min(self.regions[b as usize].area) as f64;
         let size_ref = (self.weights.size_ref_frac as f64 * self.pixels as f64).max(1.0);
         let scale = (smaller / size_ref).sqrt().min(1.0);
-        scale * (colour + self.weights.jump_weight as f64 * jumps + self.weights.normal_weight as f64 * crease)
+        scale * (colour + wt.jump_weight as f64 * jumps + wt.concave_weight as f64 * crease)
     }
 
     fn push(&mut self, a: u32, b: u32) {
@@ -229,9 +273,11 @@ impl RegionMerger {
         let k = &mut self.regions[keep as usize];
         k.area += g.area;
         k.normals += g.normals;
+        k.points += g.points;
         for i in 0..3 {
             k.sum_colour[i] += g.sum_colour[i];
             k.sum_normal[i] += g.sum_normal[i];
+            k.sum_point[i] += g.sum_point[i];
         }
         k.version += 1;
         let moved = std::mem::take(&mut self.adjacency[gone as usize]);

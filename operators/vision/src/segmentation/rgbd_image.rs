@@ -78,8 +78,10 @@ pub(crate) struct PixelCues {
     pub colour: Vec<[f32; 3]>,
     /// Depth with small holes filled (0 = none).
     pub depth: Vec<f32>,
-    /// Unit normal in the camera frame, zero where unknown.
+    /// Unit normal in the camera frame, towards the camera; zero where unknown.
     pub normal: Vec<[f32; 3]>,
+    /// Back-projected point in the camera frame (m), zero where there is no depth.
+    pub point: Vec<[f32; 3]>,
     pub weights: CueWeights,
 }
 
@@ -165,12 +167,24 @@ pub(crate) fn colour_distance(a: &[f32; 3], b: &[f32; 3]) -> f32 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
+/// Back-projects every pixel with depth (zero without).
+fn points(depth: &[f32], w: usize, k: PinholeIntrinsics) -> Vec<[f32; 3]> {
+    depth
+        .iter()
+        .enumerate()
+        .map(|(i, &z)| {
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            if z > 0.0 { [((x - k.cx) / k.fx) as f32 * z, ((y - k.cy) / k.fy) as f32 * z, z] } else { [0.0; 3] }
+        })
+        .collect()
+}
+
 /// Normals from the cross product of central differences of back-projected points, `step`
-/// pixels either side (zero where a needed depth is missing).
-fn normals(depth: &[f32], w: usize, h: usize, k: PinholeIntrinsics, step: usize) -> Vec<[f32; 3]> {
+/// pixels either side, turned towards the camera (zero where a needed depth is missing).
+fn normals(points: &[[f32; 3]], w: usize, h: usize, step: usize) -> Vec<[f32; 3]> {
     let point = |x: usize, y: usize| -> Option<[f32; 3]> {
-        let z = depth[y * w + x];
-        (z > 0.0).then(|| [((x as f64 - k.cx) / k.fx) as f32 * z, ((y as f64 - k.cy) / k.fy) as f32 * z, z])
+        let p = points[y * w + x];
+        (p[2] > 0.0).then_some(p)
     };
     let mut out = vec![[0.0f32; 3]; w * h];
     if w <= 2 * step || h <= 2 * step {
@@ -185,7 +199,8 @@ fn normals(depth: &[f32], w: usize, h: usize, k: PinholeIntrinsics, step: usize)
             };
             let a = [r[0] - l[0], r[1] - l[1], r[2] - l[2]];
             let b = [d[0] - u[0], d[1] - u[1], d[2] - u[2]];
-            let n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+            // b × a: rows go down and columns right, so this points at the camera.
+            let n = [b[1] * a[2] - b[2] * a[1], b[2] * a[0] - b[0] * a[2], b[0] * a[1] - b[1] * a[0]];
             let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
             if len > 0.0 && len.is_finite() {
                 out[y * w + x] = [n[0] / len, n[1] / len, n[2] / len];
@@ -199,7 +214,7 @@ impl PixelCues {
     pub(crate) fn new(image: &RgbdImage<'_>, sigma: f32, weights: CueWeights) -> PixelCues {
         let (w, h) = (image.width, image.height);
         let colour = if w * h == 0 { vec![] } else { smooth(image.rgb, w, h, sigma) };
-        let (depth, normal) = match image.depth_m {
+        let (depth, normal, point) = match image.depth_m {
             Some(d) => {
                 // A non-finite or negative reading is no reading.
                 let mut depth: Vec<f32> = d.iter().map(|&z| if z.is_finite() && z > 0.0 { z } else { 0.0 }).collect();
@@ -208,12 +223,13 @@ impl PixelCues {
                     let f = 525.0 * w as f64 / 640.0;
                     PinholeIntrinsics { fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 }
                 });
-                let normal = normals(&depth, w, h, k, 2);
-                (depth, normal)
+                let point = points(&depth, w, k);
+                let normal = normals(&point, w, h, 2);
+                (depth, normal, point)
             }
-            None => (vec![0.0; w * h], vec![[0.0; 3]; w * h]),
+            None => (vec![0.0; w * h], vec![[0.0; 3]; w * h], vec![[0.0; 3]; w * h]),
         };
-        PixelCues { width: w, height: h, colour, depth, normal, weights }
+        PixelCues { width: w, height: h, colour, depth, normal, point, weights }
     }
 
     /// Whether the depth step between pixels `p` and `q` is a discontinuity: `None` when either
