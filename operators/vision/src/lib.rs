@@ -14,8 +14,10 @@
 //! runtime; `ops/` holds only the operator wrappers.
 
 pub mod image_input;
+pub mod marks;
 pub mod ops;
 pub mod segmentation;
+pub mod stamp_pairs;
 
 use cellflow_api::Registry;
 
@@ -23,4 +25,5 @@ use cellflow_api::Registry;
 /// `vision/sam`.
 pub fn register(registry: &mut Registry) {
     registry.register::<ops::segment::Segment>();
+    registry.register::<ops::marks::Marks>();
 }

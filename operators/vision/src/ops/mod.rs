@@ -1,3 +1,4 @@
 //! One file per operator: `op: vision/NAME` is `ops/NAME.rs` (`-` as `_`).
 
+pub mod marks;
 pub mod segment;
