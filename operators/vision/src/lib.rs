@@ -16,6 +16,7 @@
 pub mod image_input;
 pub mod marks;
 pub mod ops;
+pub mod roi;
 pub mod segmentation;
 pub mod stamp_pairs;
 
@@ -26,4 +27,5 @@ use cellflow_api::Registry;
 pub fn register(registry: &mut Registry) {
     registry.register::<ops::segment::Segment>();
     registry.register::<ops::marks::Marks>();
+    registry.register::<ops::roi_view::RoiView>();
 }
