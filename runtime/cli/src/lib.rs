@@ -12,5 +12,6 @@ pub fn builtin_registry() -> Registry {
     cellflow_manipulation::register(&mut registry);
     cellflow_recon::register(&mut registry);
     cellflow_robot::register(&mut registry);
+    cellflow_vision::register(&mut registry);
     registry
 }

@@ -14,6 +14,7 @@
 //! | `Text` | UTF-8 `.txt` |
 //! | `Pose` | TUM line appended to `poses.txt` |
 //! | `CameraInfo` | JSON in Open3D's intrinsics form, plus the distortion |
+//! | `EncodedImage` | its bytes, `.png` or `.jpg` |
 //!
 //! Layout `sequence` writes `DIR/<input>/<counter:06>.<ext>` (one file per message);
 //! `latest` overwrites `DIR/<input>.<ext>` (final artefacts like a mesh), through a temporary
@@ -24,8 +25,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use cellflow_api::schemas::{
-    CameraInfoView, Encoding, ImageRef, ImageView, MeshView, MessageKind, PointCloudView, PoseView, RgbdFrameView,
-    StructuredView, TextView,
+    CameraInfoView, EncodedImageView, Encoding, ImageRef, ImageView, MeshView, MessageKind, PointCloudView, PoseView,
+    RgbdFrameView, StructuredView, TextView,
 };
 use cellflow_api::{
     InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType,
@@ -324,6 +325,11 @@ impl Operator for WriteFiles {
                     }
                 }
             }
+            MessageKind::EncodedImage => {
+                let view = EncodedImageView::parse(msg)?;
+                let path = self.target(name, count, view.format.extension())?;
+                self.write_bytes(&path, |out| out.write_all(view.data))?;
+            }
             MessageKind::CameraInfo => {
                 let view = CameraInfoView::parse(msg)?;
                 let k = view.intrinsics;
@@ -498,6 +504,24 @@ mod tests {
         };
         feed(&mut op, "pose", 3, &pose.build()).unwrap();
         assert_eq!(std::fs::read_to_string(dir.path().join("pose.txt")).unwrap(), "2.500000 1 2 3 0 0 0 1\n");
+    }
+
+    #[test]
+    fn encoded_images_are_written_as_they_are() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut op = writer(dir.path(), "latest", &["marked"]);
+        let jpeg = b"\xff\xd8\xff\xe0 not a whole file, but it starts like one";
+        let msg = cellflow_api::schemas::EncodedImage::build(
+            cellflow_api::schemas::ImageFormat::Jpeg,
+            4,
+            4,
+            jpeg,
+            "camera",
+            0,
+        )
+        .unwrap();
+        feed(&mut op, "marked", 0, &msg).unwrap();
+        assert_eq!(std::fs::read(dir.path().join("marked.jpg")).unwrap(), jpeg);
     }
 
     #[test]

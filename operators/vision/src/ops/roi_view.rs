@@ -6,7 +6,8 @@
 //! and its masks.
 //!
 //! The ROIs are `roi_ids`, or, when that is empty, the `roi_largest` largest marks whose box
-//! does not touch the image border (an offline stand-in for the coarse planner's `roi_ids`).
+//! does not touch the image border and covers at most a quarter of the image (objects, not the
+//! floor they stand on): an offline stand-in for the coarse planner's `roi_ids`.
 
 use cellflow_api::schemas::{
     Encoding, FineViewMsg, FineViewSource, Image, MarkSetMsg, MarkedImageMsg, MaskSetBuilder, MaskSetView, MessageBuf,
@@ -78,7 +79,7 @@ impl Operator for RoiView {
             "roi_largest",
             ParamType::Int { min: Some(0), max: Some(100) },
             0i64,
-            "when roi_ids is empty: the N largest marks whose box does not touch the image border",
+            "when roi_ids is empty: the N largest marks whose box is clear of the border and under 1/4 of the image",
         ))
         .param(ParamSpec::with_default(
             "margin_fraction",
@@ -220,7 +221,8 @@ impl RoiView {
             .enumerate()
             .filter(|(_, m)| {
                 let [x, y, bw, bh] = m.bbox;
-                x > 0 && y > 0 && x + bw < w && y + bh < h
+                let small = 4 * bw as u64 * bh as u64 <= w as u64 * h as u64;
+                x > 0 && y > 0 && x + bw < w && y + bh < h && small
             })
             .map(|(i, _)| i)
             .take(self.roi_largest)
