@@ -1,11 +1,13 @@
 //! Graph-based segmentation of Felzenszwalb and Huttenlocher, "Efficient Graph-Based Image
-//! Segmentation", IJCV 59(2), 2004: Kruskal's order over the 8-connected pixel graph, merging
+//! Segmentation", IJCV 59(2), 2004: Kruskal's order over the 4-connected pixel graph, merging
 //! two components when the edge between them is no heavier than either one's internal
 //! difference plus `k / |C|`; then components under `min_size` pixels are merged along the
 //! lightest remaining edges (their section 4.1 post-processing).
 //!
 //! Edges are sorted by a counting sort on weights quantised to 1/64 of a colour unit, so the
-//! sort is linear in the number of edges.
+//! sort is linear in the number of edges. The grid is 4-connected rather than the paper's
+//! 8-connected: half the edges, a third of the time, and the same object-level quality on the
+//! simulated cell (`docs/decisions.md`, "Weight-free segmentation").
 
 use super::rgbd_image::PixelCues;
 
@@ -53,7 +55,7 @@ struct Edge {
 const BUCKETS_PER_UNIT: f32 = 64.0;
 const MAX_BUCKET: usize = 1 << 16;
 
-/// The 8-connected edges (right, down, down-right, down-left), sorted by weight.
+/// The 4-connected edges (right, down), sorted by weight.
 fn sorted_edges(cues: &PixelCues) -> Vec<Edge> {
     let (w, h) = (cues.width, cues.height);
     let mut edges = Vec::with_capacity(w * h * 4);
@@ -66,12 +68,6 @@ fn sorted_edges(cues: &PixelCues) -> Vec<Edge> {
             }
             if y + 1 < h {
                 push(p + w);
-                if x + 1 < w {
-                    push(p + w + 1);
-                }
-                if x > 0 {
-                    push(p + w - 1);
-                }
             }
         }
     }

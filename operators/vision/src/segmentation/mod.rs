@@ -2,7 +2,7 @@
 //! granularity slider (§3.2.3), levels 1 (a few large regions) to 6 (parts).
 //!
 //! The method is hierarchical graph-based RGB-D segmentation:
-//! 1. Felzenszwalb–Huttenlocher's graph segmentation (IJCV 2004) of the 8-connected
+//! 1. Felzenszwalb–Huttenlocher's graph segmentation (IJCV 2004) of the 4-connected
 //!    pixel graph, with an edge weight of colour distance plus depth-discontinuity and
 //!    normal-crease terms ([`rgbd_image`], [`felzenszwalb`]);
 //!    — an over-segmentation;

@@ -22,7 +22,8 @@
 //! partition at each level is the tree cut where the next merge would cost more than the
 //! level's threshold, then regions under the level's minimum size, and slivers (thinner than
 //! [`MIN_THICKNESS_PX`], the ramps a smoothed step leaves between two regions), are merged into
-//! their cheapest neighbour. Levels are nested: every region of level l is a union of regions of
+//! their most similar neighbour (by the cost without `s`, which would make every neighbour of a
+//! small region look alike). Levels are nested: every region of level l is a union of regions of
 //! level l + 1.
 
 use std::cmp::Ordering;
@@ -227,6 +228,13 @@ impl RegionMerger {
 
     /// The cost of merging regions `a` and `b` (see the module doc).
     fn cost(&self, a: u32, b: u32) -> f64 {
+        let smaller = self.regions[a as usize].area.min(self.regions[b as usize].area) as f64;
+        let size_ref = (self.weights.size_ref_frac as f64 * self.pixels as f64).max(1.0);
+        (smaller / size_ref).sqrt().min(1.0) * self.dissimilarity(a, b)
+    }
+
+    /// The cost without the size factor: how different two adjacent regions are.
+    fn dissimilarity(&self, a: u32, b: u32) -> f64 {
         let wt = self.weights;
         let boundary = self.adjacency[a as usize][&b];
         let (ca, cb) = (self.mean_colour(a), self.mean_colour(b));
@@ -235,7 +243,9 @@ impl RegionMerger {
         let (sa, sb) = (sum(ca), sum(cb));
         let chroma = (0..3).map(|k| ((ca[k] + 10.0) / sa - (cb[k] + 10.0) / sb).powi(2)).sum::<f64>().sqrt();
         let colour = wt.chroma_weight as f64 * chroma + wt.brightness_weight as f64 * (sa / sb).ln().abs();
-        let jumps = if boundary.with_depth >= 3 { boundary.jumps as f64 / boundary.with_depth as f64 } else { 0.0 };
+        // Even a contact of one or two pixel pairs counts: regions that touch only across a
+        // depth step must not merge through it.
+        let jumps = if boundary.with_depth > 0 { boundary.jumps as f64 / boundary.with_depth as f64 } else { 0.0 };
         let crease = match (self.mean_normal(a), self.mean_normal(b), self.mean_point(a), self.mean_point(b)) {
             (Some(na), Some(nb), Some(xa), Some(xb)) => {
                 let convexity: f64 = (0..3).map(|k| (na[k] - nb[k]) * (xa[k] - xb[k])).sum();
@@ -244,10 +254,7 @@ impl RegionMerger {
             }
             _ => 0.0,
         };
-        let smaller = self.regions[a as usize].area.min(self.regions[b as usize].area) as f64;
-        let size_ref = (self.weights.size_ref_frac as f64 * self.pixels as f64).max(1.0);
-        let scale = (smaller / size_ref).sqrt().min(1.0);
-        scale * (colour + wt.jump_weight as f64 * jumps + wt.concave_weight as f64 * crease)
+        colour + wt.jump_weight as f64 * jumps + wt.concave_weight as f64 * crease
     }
 
     fn push(&mut self, a: u32, b: u32) {
@@ -329,7 +336,7 @@ impl RegionMerger {
                 let best = self.adjacency[r as usize]
                     .keys()
                     .copied()
-                    .map(|n| (self.cost(r, n), n))
+                    .map(|n| (self.dissimilarity(r, n), n))
                     .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
                 if let Some((_, n)) = best {
                     self.merge(r, n);
