@@ -105,7 +105,10 @@ fn load_average() -> String {
         .unwrap_or_default()
 }
 
-fn segmentation_view(views: Option<&PathBuf>) -> Result<(usize, usize, Vec<[u8; 3]>, Option<Vec<f32>>), String> {
+/// Width, height, colour and depth (m) of the view to segment.
+type View = (usize, usize, Vec<[u8; 3]>, Option<Vec<f32>>);
+
+fn segmentation_view(views: Option<&PathBuf>) -> Result<View, String> {
     if let Some(dir) = views {
         let colour = cellflow_formats::png::read_rgb8(&dir.join("top-down/colour.png")).map_err(|e| e.to_string())?;
         let depth =

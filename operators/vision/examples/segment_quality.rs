@@ -70,7 +70,7 @@ fn run(dir: &Path) -> Result<(), String> {
     for use_depth in [true, false] {
         let mut objects = vec![MatchQuality::default(); 6];
         let mut parts = vec![MatchQuality::default(); 6];
-        let mut regions = vec![0usize; 6];
+        let mut regions = [0usize; 6];
         let mut per_view = Vec::new();
         let mut seconds = 0.0;
         for v in &views {

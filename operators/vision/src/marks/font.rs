@@ -83,8 +83,10 @@ impl DigitFont {
         TextSize { width: width.ceil() as u32, height: (self.bottom - self.top).max(0) as u32 }
     }
 
-    /// Draws `n` with its ink box's top-left at (x, y), blending `colour` by coverage.
-    pub fn draw(&self, n: u32, x: i64, y: i64, colour: [u8; 3], image: &mut [[u8; 3]], width: usize, height: usize) {
+    /// Draws `n` with its ink box's top-left at `at` = (x, y) on `image` (`size` = width,
+    /// height), blending `colour` by coverage.
+    pub fn draw(&self, n: u32, at: (i64, i64), colour: [u8; 3], image: &mut [[u8; 3]], size: (usize, usize)) {
+        let ((x, y), (width, height)) = (at, size);
         let mut pen = x as f32;
         let baseline = y - self.top as i64;
         for d in Self::digits_of(n) {
@@ -127,7 +129,7 @@ mod tests {
         assert!(three.width > 2 * one.width);
         let (w, h) = (40usize, 30usize);
         let mut image = vec![[0u8; 3]; w * h];
-        font.draw(8, 5, 5, [255, 255, 255], &mut image, w, h);
+        font.draw(8, (5, 5), [255, 255, 255], &mut image, (w, h));
         let ink: Vec<(usize, usize)> = (0..w * h).filter(|&i| image[i][0] > 128).map(|i| (i % w, i / w)).collect();
         assert!(ink.len() > 30);
         // The ink stays in the measured box (give or take the antialiased edge).

@@ -161,7 +161,7 @@ impl MarkRenderer {
         let spans = label_image_spans(masks);
         let for_spans = |i: usize, f: &mut dyn FnMut(u32, u32, u32)| match &spans {
             Some(s) => s[i].iter().for_each(|&[y, a, b]| f(y, a, b)),
-            None => masks.for_each_span(i, |y, a, b| f(y, a, b)),
+            None => masks.for_each_span(i, &mut *f),
         };
         if options.fill_opacity > 0.0 {
             let alpha = (options.fill_opacity.clamp(0.0, 1.0) * 256.0) as u32;
@@ -337,7 +337,7 @@ fn draw_label(image: &mut [[u8; 3]], width: usize, height: usize, font: &DigitFo
     let size = font.measure(id);
     // Centre the ink horizontally in the box (the advance includes side bearings).
     let tx = x + (w - size.width as i64) / 2;
-    font.draw(id, tx, y + pad, text, image, width, height);
+    font.draw(id, (tx, y + pad), text, image, (width, height));
 }
 
 #[cfg(test)]

@@ -82,7 +82,7 @@ impl BitWindow {
             for o in -before..=after {
                 or_shifted(dst, src, o);
             }
-            if self.width % 64 != 0 {
+            if !self.width.is_multiple_of(64) {
                 dst[n - 1] &= (1u64 << (self.width % 64)) - 1;
             }
         }

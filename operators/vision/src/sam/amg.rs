@@ -189,7 +189,8 @@ pub fn filter_batch(
         for &t in tokens {
             let (Some(l), Some(&iou)) = (logits.get(t), ious.get(t)) else { continue };
             counts.decoded += 1;
-            if !(iou > filters.pred_iou) {
+            // Strictly above; a NaN prediction fails too.
+            if iou.partial_cmp(&filters.pred_iou) != Some(std::cmp::Ordering::Greater) {
                 continue;
             }
             counts.after_iou += 1;

@@ -18,8 +18,9 @@
 //!   `(n_A − n_B)·(x_A − x_B) > 0` for the mean points x. Convex creases are an object's own
 //!   edges (a box's top and front), concave ones where objects meet (a box on the floor, the
 //!   floor and a wall);
-//! - `s = min(1, √(min(|A|, |B|) / size_ref))` lets small regions merge before large ones. The
-//! partition at each level is the tree cut where the next merge would cost more than the
+//! - `s = min(1, √(min(|A|, |B|) / size_ref))` lets small regions merge before large ones.
+//!
+//! The partition at each level is the tree cut where the next merge would cost more than the
 //! level's threshold, then regions under the level's minimum size, and slivers (thinner than
 //! [`MIN_THICKNESS_PX`], the ramps a smoothed step leaves between two regions), are merged into
 //! their most similar neighbour (by the cost without `s`, which would make every neighbour of a
@@ -146,23 +147,17 @@ impl RegionMerger {
         for (p, &l) in labels.iter().enumerate() {
             let r = &mut regions[l as usize];
             r.area += 1;
-            let c = cues.colour[p];
-            for k in 0..3 {
-                r.sum_colour[k] += c[k] as f64;
-            }
+            let add = |sum: &mut [f64; 3], v: [f32; 3]| sum.iter_mut().zip(v).for_each(|(s, v)| *s += v as f64);
+            add(&mut r.sum_colour, cues.colour[p]);
             let n = cues.normal[p];
             if n != [0.0; 3] {
                 r.normals += 1;
-                for k in 0..3 {
-                    r.sum_normal[k] += n[k] as f64;
-                }
+                add(&mut r.sum_normal, n);
             }
             let x = cues.point[p];
             if x[2] > 0.0 {
                 r.points += 1;
-                for k in 0..3 {
-                    r.sum_point[k] += x[k] as f64;
-                }
+                add(&mut r.sum_point, x);
             }
         }
         let mut adjacency: Vec<HashMap<u32, Boundary>> = vec![HashMap::new(); count];
