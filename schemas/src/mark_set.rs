@@ -214,7 +214,8 @@ mod tests {
 
     #[test]
     fn each_bad_field_is_named() {
-        let cases: Vec<(&str, Box<dyn Fn(&mut MarkSetMsg)>)> = vec![
+        type Break = Box<dyn Fn(&mut MarkSetMsg)>;
+        let cases: Vec<(&str, Break)> = vec![
             ("marks[1].id", Box::new(|m| m.marks[1].id = 7)),
             ("marks[2].area", Box::new(|m| m.marks[2].area = 5000)),
             ("marks[1].mask", Box::new(|m| m.marks[1].mask = 0)),

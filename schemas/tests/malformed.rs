@@ -272,7 +272,8 @@ fn lying_mask_set_metas() {
     for overlapping in [false, true] {
         let msg = mask_set(overlapping);
         let m = meta_offset(&msg);
-        let lies: Vec<(&str, Box<dyn Fn(&mut Vec<u8>)>)> = vec![
+        type Lie = Box<dyn Fn(&mut Vec<u8>)>;
+        let lies: Vec<(&str, Lie)> = vec![
             ("width + 1", Box::new(move |b| put_u32(b, m, 7))),
             ("height - 1", Box::new(move |b| put_u32(b, m + 4, 3))),
             (
