@@ -2,7 +2,7 @@
 # without model weights: a global top-down view and the arm camera's local view of the
 # workstation are segmented (vision/segment, levels 4 and 6), marked with numbered Set-of-Mark
 # labels (vision/marks, eqs. 3.15-3.18), and the coarse marks' regions of interest get fine views
-# (vision/roi-view, eqs. 3.8-3.10: crop, re-segment at level 6, re-mark). `save` writes the marked
+# (vision/roi-view, eqs. 3.8-3.10: crop, re-segment at level 5, re-mark). `save` writes the marked
 # images (PNG) and their inventories (cellflow/MarkSet JSON) under <repo>/out/ch3_marks/, one
 # file per message (NNNNNN = 000000, 000001, ...):
 #   global_marked/, global_marks/   the global view (global_png/: the PNG bytes a VLM client takes)
@@ -46,7 +46,9 @@ nodes:
     inputs:
       rgbd: global.rgbd
       marks: marks_global.marks
-    params: { roi_largest: 2, fine_level: 6, long_side: 640 }
+    # Level 5 on the fine views: a crop resampled ~3x at level 6 splits every checker square of
+    # the AGV and the floor (170 marks on the AGV's view); level 5 keeps it readable (61).
+    params: { roi_largest: 2, fine_level: 5, long_side: 640 }
   save:
     op: io/write-files
     inputs:
