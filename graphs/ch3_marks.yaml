@@ -35,7 +35,7 @@ nodes:
     inputs:
       image: segment_global.image
       masks: segment_global.masks
-    params: { encode: png }
+    params: { file_format: png }
   marks_local:
     op: vision/marks
     inputs:

@@ -1,6 +1,6 @@
 //! The `camera/sim` source: renders a scene file's frames along its camera path (or from one of
 //! its fixed viewpoints) and emits them as `cellflow/RgbdFrame` (rgb8 + depth16 + label16
-//! ground-truth labels + ground-truth pose). With `instances: true` it also emits the
+//! ground-truth labels + ground-truth pose). With `ground_truth: true` it also emits the
 //! ground-truth instance and part ids of each frame as label16 images.
 
 use std::time::{Duration, Instant};
@@ -46,12 +46,12 @@ impl Operator for SimCamera {
         .output(PortSpec::new(
             "instances",
             PortType::Named(type_names::IMAGE),
-            "ground-truth instance per pixel (label16: object index + 1, 0 = nothing), with `instances: true`",
+            "ground-truth instance per pixel (label16: object index + 1, 0 = nothing), with `ground_truth: true`",
         ))
         .output(PortSpec::new(
             "parts",
             PortType::Named(type_names::IMAGE),
-            "ground-truth part (solid) per pixel (label16: part index + 1), with `instances: true`",
+            "ground-truth part (solid) per pixel (label16: part index + 1), with `ground_truth: true`",
         ))
         .param(ParamSpec::required("scene", ParamType::Path, "scene YAML (see graphs/scenes/cell.yaml)"))
         .param(ParamSpec::with_default(
@@ -77,7 +77,7 @@ impl Operator for SimCamera {
              (frames default to 1)",
         ))
         .param(ParamSpec::with_default(
-            "instances",
+            "ground_truth",
             ParamType::Bool,
             false,
             "also emit ground-truth instance and part images on `instances` and `parts`",
@@ -120,7 +120,7 @@ impl Operator for SimCamera {
         let fps = params.f64("fps").unwrap_or(0.0);
         Ok(SimCamera {
             poses,
-            instances: matches!(params.bool("instances"), Ok(true)),
+            instances: matches!(params.bool("ground_truth"), Ok(true)),
             scene,
             next: 0,
             period: (fps > 0.0).then(|| Duration::from_secs_f64(1.0 / fps)),

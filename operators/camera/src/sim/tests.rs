@@ -238,7 +238,7 @@ fn instances_and_parts_name_the_hit_and_default_off() {
     std::fs::write(&path, SMALL).unwrap();
     let spec = SimCamera::spec();
     for (instances, outputs) in [(false, 1), (true, 3)] {
-        let params = spec.default_params().with("scene", path.to_str().unwrap()).with("instances", instances);
+        let params = spec.default_params().with("scene", path.to_str().unwrap()).with("ground_truth", instances);
         let mut op = SimCamera::new(&params, &cellflow_api::InitContext::new("cam")).unwrap();
         let mut rec = cellflow_api::harness::RecordingEmitter::default();
         op.poll_source(&mut rec.outputs(&spec)).unwrap();

@@ -64,7 +64,7 @@ impl Operator for Marks {
         .output(PortSpec::new(
             "encoded",
             PortType::Named(type_names::ENCODED_IMAGE),
-            "the marked image as PNG or JPEG bytes (with `encode`)",
+            "the marked image as PNG or JPEG bytes (with `file_format`)",
         ))
         .param(ParamSpec::with_default(
             "fill_opacity",
@@ -91,7 +91,7 @@ impl Operator for Marks {
             "names of the class ids of `classes`, id 1 first",
         ))
         .param(ParamSpec::with_default(
-            "encode",
+            "file_format",
             ParamType::Choice(ENCODINGS),
             "none",
             "also emit the marked image as `png` or `jpeg` on `encoded`",
@@ -112,11 +112,13 @@ impl Operator for Marks {
                 "fill_opacity {fill_opacity} must be in [0, 1] and label_scale {label_scale} in [0.25, 4]"
             )));
         }
-        let encode = match params.str("encode")? {
+        let encode = match params.str("file_format")? {
             "none" => None,
             "png" => Some(ImageFormat::Png),
             "jpeg" => Some(ImageFormat::Jpeg),
-            other => return Err(OperatorError::BadInput(format!("encode `{other}` is not one of none, png, jpeg"))),
+            other => {
+                return Err(OperatorError::BadInput(format!("file_format `{other}` is not one of none, png, jpeg")));
+            }
         };
         let quality = params.i64("jpeg_quality")?;
         let with_classes = ctx.input_names.iter().any(|n| n == "classes");
@@ -228,7 +230,8 @@ mod tests {
     #[test]
     fn pairs_by_stamp_and_emits_image_inventory_and_png() {
         let spec = Marks::spec();
-        let mut op = Marks::new(&spec.default_params().with("encode", "png"), &wired(&["image", "masks"])).unwrap();
+        let mut op =
+            Marks::new(&spec.default_params().with("file_format", "png"), &wired(&["image", "masks"])).unwrap();
         let mut rec = RecordingEmitter::default();
         let (m5, i7, i5) = (masks(5, 64), image(7), image(5));
         op.on_input(Input { port: "masks", index: 1, message: &m5 }, &mut rec.outputs(&spec)).unwrap();
