@@ -43,68 +43,74 @@ impl DisjointSets {
     }
 }
 
-/// One edge of the pixel graph.
-#[derive(Clone, Copy, Debug)]
-struct Edge {
-    a: u32,
-    b: u32,
-    w: f32,
-}
-
 /// Quantisation of weights for the counting sort.
 const BUCKETS_PER_UNIT: f32 = 64.0;
 const MAX_BUCKET: usize = 1 << 16;
 
-/// The 4-connected edges (right, down), sorted by weight.
-fn sorted_edges(cues: &PixelCues) -> Vec<Edge> {
+/// The 4-connected edges, sorted by weight: edge `2p` joins pixel p to its right neighbour,
+/// `2p + 1` to the one below. Returns the edge ids in order and every edge's weight (ids,
+/// weights and the sort keys stay small: 10 B per edge instead of 12 B structs copied twice).
+fn sorted_edges(cues: &PixelCues) -> (Vec<u32>, Vec<f32>) {
     let (w, h) = (cues.width, cues.height);
-    let mut edges = Vec::with_capacity(w * h * 4);
+    let n = w * h;
+    let mut weights = vec![f32::INFINITY; 2 * n];
+    let mut keys = vec![u16::MAX; 2 * n];
+    let mut counts = vec![0u32; MAX_BUCKET + 1];
+    let mut edges = 0usize;
     for y in 0..h {
         for x in 0..w {
             let p = y * w + x;
-            let mut push = |q: usize| edges.push(Edge { a: p as u32, b: q as u32, w: cues.edge_weight(p, q) });
-            if x + 1 < w {
-                push(p + 1);
-            }
-            if y + 1 < h {
-                push(p + w);
+            for (dir, q) in [(0, (x + 1 < w).then(|| p + 1)), (1, (y + 1 < h).then(|| p + w))] {
+                let Some(q) = q else { continue };
+                let weight = cues.edge_weight(p, q);
+                let key = ((weight * BUCKETS_PER_UNIT) as usize).min(MAX_BUCKET - 1);
+                weights[2 * p + dir] = weight;
+                keys[2 * p + dir] = key as u16;
+                counts[key + 1] += 1;
+                edges += 1;
             }
         }
-    }
-    let bucket = |e: &Edge| ((e.w * BUCKETS_PER_UNIT) as usize).min(MAX_BUCKET - 1);
-    let mut counts = vec![0u32; MAX_BUCKET + 1];
-    for e in &edges {
-        counts[bucket(e) + 1] += 1;
     }
     for i in 1..counts.len() {
         counts[i] += counts[i - 1];
     }
-    let mut sorted = vec![Edge { a: 0, b: 0, w: 0.0 }; edges.len()];
-    for e in edges {
-        let slot = &mut counts[bucket(&e)];
-        sorted[*slot as usize] = e;
-        *slot += 1;
+    let mut order = vec![0u32; edges];
+    for (id, &weight) in weights.iter().enumerate() {
+        if weight.is_finite() {
+            let slot = &mut counts[keys[id] as usize];
+            order[*slot as usize] = id as u32;
+            *slot += 1;
+        }
     }
-    sorted
+    (order, weights)
+}
+
+/// The two pixels of edge `id` of a `width`-wide image.
+fn ends(id: u32, width: usize) -> (u32, u32) {
+    let p = id / 2;
+    (p, if id % 2 == 0 { p + 1 } else { p + width as u32 })
 }
 
 /// Segments the pixels: returns the union–find (each pixel's component is `find(pixel)`).
 pub(crate) fn segment(cues: &PixelCues, k: f32, min_size: u32) -> DisjointSets {
     let n = cues.width * cues.height;
-    let edges = sorted_edges(cues);
+    let (order, weights) = sorted_edges(cues);
     let mut sets = DisjointSets::new(n);
-    for e in &edges {
-        let (a, b) = (sets.find(e.a), sets.find(e.b));
+    for &id in &order {
+        let (p, q) = ends(id, cues.width);
+        let (a, b) = (sets.find(p), sets.find(q));
         if a == b {
             continue;
         }
+        let w = weights[id as usize];
         let threshold = |r: u32| sets.internal[r as usize] + k / sets.size[r as usize] as f32;
-        if e.w <= threshold(a).min(threshold(b)) {
-            sets.union(a, b, e.w);
+        if w <= threshold(a).min(threshold(b)) {
+            sets.union(a, b, w);
         }
     }
-    for e in &edges {
-        let (a, b) = (sets.find(e.a), sets.find(e.b));
+    for &id in &order {
+        let (p, q) = ends(id, cues.width);
+        let (a, b) = (sets.find(p), sets.find(q));
         if a != b && (sets.size[a as usize] < min_size || sets.size[b as usize] < min_size) {
             let w = sets.internal[a as usize].max(sets.internal[b as usize]);
             sets.union(a, b, w);
