@@ -14,7 +14,8 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use cellflow_api::{MessageBuf, QueuePolicy};
-use cellflow_engine::executor::{EdgeReceiver, StopSignal, edge};
+use cellflow_engine::executor::{EdgeReceiver, edge};
+use cellflow_engine::stop_signal::StopSignal;
 use cellflow_schemas::{Encoding, Image, ImageView, monotonic_ns};
 use serde::Serialize;
 

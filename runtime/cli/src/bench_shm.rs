@@ -18,8 +18,8 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use cellflow_api::QueuePolicy;
-use cellflow_engine::executor::StopSignal;
 use cellflow_engine::shm::{EdgeSpec, InstanceId, ShmDomain, ShmParticipant, ShmReceiver, ShmRecvError, ShmSender};
+use cellflow_engine::stop_signal::StopSignal;
 use cellflow_schemas::{Encoding, Image, ImageView, MessageBuf, MessageLayout, Tick, monotonic_ns};
 use serde::Serialize;
 

@@ -72,7 +72,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::FAILURE);
         }
     };
-    // `process:` groups: this process becomes their supervisor (issue 3, DESIGN.md §6).
+    // `process:` groups: this process becomes their supervisor.
     if graph.is_multi_process() {
         let domain = cellflow_engine::shm::ShmDomain::default();
         return crate::supervise::run_supervised(&args.file, &args.overrides, &graph, args.grace_period, json, domain);

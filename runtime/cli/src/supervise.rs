@@ -1,4 +1,4 @@
-//! Running a graph with `process:` groups (DESIGN.md §6): `cellflow run` becomes the
+//! Running a graph with `process:` groups: `cellflow run` becomes the
 //! supervisor ([`run_supervised`]) and starts one child of this same binary per group, running
 //! the hidden subcommand `cellflow process-group` ([`group_main`]).
 //!

@@ -22,4 +22,5 @@ pub mod overrides;
 pub mod partition;
 pub mod render;
 pub mod shm;
+pub mod stop_signal;
 pub mod supervisor;

@@ -1,4 +1,4 @@
-//! Splitting a graph into its `process:` groups (DESIGN.md §6).
+//! Splitting a graph into its `process:` groups.
 //!
 //! [`Partition::of`] finds the groups and the edges that cross between them;
 //! [`Partition::share_of`] gives one group its own graph: its nodes, plus a `shm/receive`
@@ -17,10 +17,9 @@ use std::time::Duration;
 
 use cellflow_api::{ParamValue, Params, QueuePolicy};
 
-use crate::model::{Deployment, Graph, InputSource, Node, NodeOutput};
+use crate::model::{Deployment, Graph, InputSource, Node, NodeOutput, RestartPolicy};
 use crate::shm::bridge::RECEIVE_OP;
 use crate::shm::{DEFAULT_MAX_MESSAGE_LEN, EdgeSpec, InstanceId};
-use crate::supervisor::RestartPolicy;
 
 /// One OS process of a graph.
 #[derive(Clone, Debug, PartialEq, Eq)]

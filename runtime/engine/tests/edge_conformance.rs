@@ -7,8 +7,9 @@ use std::time::Duration;
 
 use cellflow_api::{MessageBuf, QueuePolicy};
 use cellflow_engine::executor::edge::EdgeEmpty;
-use cellflow_engine::executor::{EdgeReceiver, EdgeSendError, EdgeSender, StopSignal, edge};
+use cellflow_engine::executor::{EdgeReceiver, EdgeSendError, EdgeSender, edge};
 use cellflow_engine::shm::{EdgeSpec, InstanceId, ShmDomain, ShmReceiver, ShmRecvError, ShmSendError, ShmSender};
+use cellflow_engine::stop_signal::StopSignal;
 use cellflow_schemas::{Encoding, Image, ImageView, Tick};
 
 /// Generous: only reached when a test is about to fail anyway.

@@ -11,9 +11,10 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use cellflow_api::QueuePolicy;
-use cellflow_engine::executor::StopSignal;
+use cellflow_engine::model::{Backoff, RestartPolicy};
 use cellflow_engine::shm::{EdgeSpec, InstanceId, ShmDomain, ShmRecvError, ShmSender};
-use cellflow_engine::supervisor::{Backoff, ExitReason, ProcessSpec, ProcessState, RestartPolicy, Supervisor};
+use cellflow_engine::stop_signal::StopSignal;
+use cellflow_engine::supervisor::{ExitReason, ProcessSpec, ProcessState, Supervisor};
 use cellflow_schemas::{Encoding, Image, ImageView, MessageBuf};
 
 mod process_support;

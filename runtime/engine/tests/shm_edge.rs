@@ -8,8 +8,8 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use cellflow_api::QueuePolicy;
-use cellflow_engine::executor::StopSignal;
 use cellflow_engine::shm::{EdgeSpec, InstanceId, ShmDomain, ShmRecvError, ShmSendError};
+use cellflow_engine::stop_signal::StopSignal;
 use cellflow_schemas::{Encoding, Image, ImageView, MessageBuf, Tick};
 
 mod process_support;

@@ -196,7 +196,7 @@ fn a_loan_larger_than_the_edge_carries_is_an_error_naming_the_output() {
 #[test]
 fn a_sample_sent_on_an_edge_it_was_not_loaned_from_is_copied_and_counted_so() {
     use cellflow_api::LentMemory;
-    use cellflow_engine::executor::StopSignal;
+    use cellflow_engine::stop_signal::StopSignal;
 
     let domain = unique_domain("foreign");
     let node = domain.join(&InstanceId::generate("foreign"), "p").expect("an iceoryx2 node");

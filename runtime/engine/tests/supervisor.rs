@@ -4,8 +4,9 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use cellflow_engine::model::{Backoff, RestartPolicy};
 use cellflow_engine::supervisor::{
-    Backoff, ExitReason, ProcessSpec, ProcessState, ProcessStatus, RestartPolicy, RunningSupervisor, Supervisor,
+    ExitReason, ProcessSpec, ProcessState, ProcessStatus, RunningSupervisor, Supervisor,
 };
 
 mod process_support;

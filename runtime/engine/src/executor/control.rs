@@ -4,8 +4,8 @@
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use super::StopSignal;
 use super::events::{Event, EventSink, StopCause};
+use crate::stop_signal::StopSignal;
 
 /// Stopping happens in two steps. `stop` asks sources and timers to end, so that closure cascades
 /// down the graph and every queue drains; `abort` is raised when the grace period runs out and

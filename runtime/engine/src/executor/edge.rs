@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use cellflow_api::{MessageBuf, QueuePolicy};
 use crossbeam_channel::{Receiver, Select, Sender, TryRecvError, TrySendError};
 
-use super::StopSignal;
+use crate::stop_signal::StopSignal;
 
 /// Creates an edge holding at most `depth` messages (at least 1).
 pub fn edge(depth: usize, policy: QueuePolicy) -> (EdgeSender, EdgeReceiver) {

@@ -26,7 +26,6 @@ pub mod stats;
 
 mod control;
 mod node_runner;
-mod stop;
 mod timer;
 
 use std::sync::Arc;
@@ -44,7 +43,6 @@ pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError};
 pub use stats::{
     GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, OutletSnapshot, Progress,
 };
-pub use stop::StopSignal;
 
 use crate::model::{Graph, InputSource};
 use control::RunControl;

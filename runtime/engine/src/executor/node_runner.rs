@@ -12,13 +12,13 @@ use cellflow_api::{
 };
 use crossbeam_channel::Select;
 
-use super::StopSignal;
 use super::control::RunControl;
 use super::edge::{EdgeReceiver, EdgeSendError, EdgeSender};
 use super::events::{ErrorAction, Event, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
 use super::outlet::{Outlet, OutletError};
 use super::stats::NodeStats;
 use crate::model::ErrorPolicy;
+use crate::stop_signal::StopSignal;
 
 /// One input of a node, as its runner sees it.
 pub(crate) struct RunnerInput {

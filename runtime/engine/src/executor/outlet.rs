@@ -17,7 +17,7 @@ use std::sync::Arc;
 use cellflow_api::LentMemory;
 use serde::Serialize;
 
-use super::StopSignal;
+use crate::stop_signal::StopSignal;
 
 /// Why an outlet did not take a message.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 
 use cellflow_schemas::{Tick, monotonic_ns};
 
-use super::StopSignal;
 use super::edge::EdgeSender;
+use crate::stop_signal::StopSignal;
 
 /// The shortest period a timer keeps; shorter ones would only spin.
 const MIN_PERIOD: Duration = Duration::from_micros(10);

@@ -1,4 +1,4 @@
-//! `process:` and `restart:` of a node (DESIGN.md §6): which OS process runs it and what the
+//! `process:` and `restart:` of a node: which OS process runs it and what the
 //! supervisor does when that process dies. Checked here: the process name's spelling, the
 //! restart policy's name and fields, that `restart:` comes with a `process:`, and that the
 //! nodes of one process agree on its policy.
@@ -6,11 +6,11 @@
 use std::time::Duration;
 
 use super::DiagnosticSink;
-use super::document::{Located, NodeDoc};
+use super::document::NodeDoc;
 use super::nearest;
-use super::yaml_tree::{YamlNode, YamlValue};
+use super::yaml_tree::{Located, YamlNode, YamlValue};
 use crate::diagnostic::DiagnosticKind;
-use crate::supervisor::{Backoff, RestartPolicy};
+use crate::model::{Backoff, RestartPolicy};
 
 const RESTART_FIELDS: &[&str] = &["policy", "max_restarts", "window_s", "backoff_ms", "max_backoff_ms"];
 

@@ -1,4 +1,4 @@
-//! Pass 1: the shape of a graph file (DESIGN.md §5), checked without the registry.
+//! Pass 1: the shape of a graph file, checked without the registry.
 //!
 //! Reads the position-carrying YAML tree into [`GraphDoc`], reporting keys the format does not
 //! define (with the nearest valid one), keys reserved for later versions, values of the wrong
@@ -12,17 +12,9 @@ use super::DiagnosticSink;
 use super::deployment;
 use super::input_source::{self, SourceRef};
 use super::nearest;
-use super::yaml_tree::{Position, YamlNode, YamlValue};
+use super::yaml_tree::{Located, Position, YamlNode, YamlValue};
 use crate::diagnostic::DiagnosticKind;
-use crate::model::{Deployment, ErrorPolicy};
-use crate::supervisor::RestartPolicy;
-
-/// A value and where it was written.
-#[derive(Clone, Debug, PartialEq)]
-pub(super) struct Located<T> {
-    pub value: T,
-    pub pos: Position,
-}
+use crate::model::{Deployment, ErrorPolicy, RestartPolicy};
 
 /// The graph file, shape-checked.
 #[derive(Debug, Default)]

@@ -12,9 +12,8 @@ use cellflow_schemas::type_names;
 
 use super::{GraphSource, load_graph};
 use crate::diagnostic::{DiagnosticKind, Diagnostics, OVERRIDE_FILE};
-use crate::model::{ErrorPolicy, Graph, InputSource};
+use crate::model::{Backoff, ErrorPolicy, Graph, InputSource, RestartPolicy};
 use crate::overrides::Override;
-use crate::supervisor::{Backoff, RestartPolicy};
 
 macro_rules! fake_operator {
     ($ty:ident, $spec:expr) => {

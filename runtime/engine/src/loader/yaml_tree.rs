@@ -35,6 +35,14 @@ impl Position {
     }
 }
 
+/// A value read out of the tree (a node id, an operator name, a restart policy) and where it
+/// was written, so that later passes can still point at it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Located<T> {
+    pub value: T,
+    pub pos: Position,
+}
+
 /// One YAML value with its position.
 #[derive(Clone, Debug, PartialEq)]
 pub struct YamlNode {

@@ -20,7 +20,8 @@ use super::{
     EdgeSpec, InstanceId, LoanCounters, ShmDomain, ShmDomainError, ShmEdgeCounters, ShmJoinError, ShmOpenError,
     ShmParticipant, ShmReceiver, ShmRecvError, ShmSample, ShmSendError, ShmSender,
 };
-use crate::executor::{Outlet, OutletCounters, OutletCounts, OutletError, StopSignal};
+use crate::executor::{Outlet, OutletCounters, OutletCounts, OutletError};
+use crate::stop_signal::StopSignal;
 
 pub const RECEIVE_OP: &str = "shm/receive";
 

@@ -21,7 +21,7 @@ use super::domain::ShmParticipant;
 use super::edge_services::{EdgeServices, SequenceHeader, ShmOpenError};
 use super::loan_counters::{LoanCounters, SendPath};
 use super::{EdgeSpec, ShmService, event_ids};
-use crate::executor::StopSignal;
+use crate::stop_signal::StopSignal;
 
 /// Retries of a blocked send that only spin before the sender starts sleeping between tries.
 const SPIN_RETRIES: u64 = 200;

@@ -26,10 +26,12 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-pub use restart::{Backoff, Decision, ExitReason, RestartPolicy, RestartTracker};
+pub use restart::{Decision, ExitReason, RestartTracker};
 
-use crate::executor::StopSignal;
+use crate::model::RestartPolicy;
+
 use crate::shm::ShmDomain;
+use crate::stop_signal::StopSignal;
 
 /// How often the watcher looks at its children.
 const POLL: Duration = Duration::from_millis(5);

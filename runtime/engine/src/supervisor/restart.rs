@@ -1,74 +1,10 @@
-//! Restart policies of supervised processes and the bookkeeping that applies them: when a
-//! process ends, should it be started again, and after how long.
+//! The bookkeeping that applies a process's restart policy ([`RestartPolicy`], declared in the
+//! model): when a process ends, should it be started again, and after how long.
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-/// Exponential back-off: the first restart waits `initial`, each further one twice as long as
-/// the one before, never longer than `max`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Backoff {
-    pub initial: Duration,
-    pub max: Duration,
-}
-
-impl Default for Backoff {
-    fn default() -> Backoff {
-        Backoff { initial: Duration::from_millis(100), max: Duration::from_secs(5) }
-    }
-}
-
-impl Backoff {
-    /// The delay before restart number `attempt` (0 for the first restart).
-    pub fn delay(&self, attempt: u32) -> Duration {
-        let factor = 1u32.checked_shl(attempt.min(31)).unwrap_or(u32::MAX);
-        self.initial.saturating_mul(factor).min(self.max)
-    }
-}
-
-/// What happens when a supervised process ends.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum RestartPolicy {
-    /// Never start it again.
-    #[default]
-    Never,
-    /// Start it again after a failure (a non-zero exit or a signal), at most `max_restarts`
-    /// times within any `window`; a clean exit (status 0) is final.
-    OnFailure { max_restarts: u32, window: Duration, backoff: Backoff },
-    /// Start it again whenever it ends, however it ends, until the graph stops.
-    Always { backoff: Backoff },
-}
-
-impl RestartPolicy {
-    pub const NAMES: [&'static str; 3] = ["never", "on-failure", "always"];
-
-    /// `on-failure` with its defaults: 5 restarts per minute, back-off from 100 ms to 5 s.
-    pub fn on_failure() -> RestartPolicy {
-        RestartPolicy::OnFailure { max_restarts: 5, window: Duration::from_secs(60), backoff: Backoff::default() }
-    }
-
-    pub fn always() -> RestartPolicy {
-        RestartPolicy::Always { backoff: Backoff::default() }
-    }
-
-    /// `never`, `on-failure` (with defaults) or `always`.
-    pub fn parse(name: &str) -> Option<RestartPolicy> {
-        match name {
-            "never" => Some(RestartPolicy::Never),
-            "on-failure" => Some(RestartPolicy::on_failure()),
-            "always" => Some(RestartPolicy::always()),
-            _ => None,
-        }
-    }
-
-    pub fn name(&self) -> &'static str {
-        match self {
-            RestartPolicy::Never => "never",
-            RestartPolicy::OnFailure { .. } => "on-failure",
-            RestartPolicy::Always { .. } => "always",
-        }
-    }
-}
+use crate::model::RestartPolicy;
 
 /// How a process ended.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
@@ -171,6 +107,7 @@ impl RestartTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::Backoff;
 
     const FAILED: ExitReason = ExitReason::Exited { code: 1 };
     const CLEAN: ExitReason = ExitReason::Exited { code: 0 };
