@@ -11,7 +11,8 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use cellflow_api::{
-    InitContext, Operator, OperatorError, OperatorKind, OperatorSpec, Params, PortSpec, PortType, Registry,
+    InitContext, ListLen, Operator, OperatorError, OperatorKind, OperatorSpec, ParamSpec, ParamType, ParamValue,
+    Params, PortSpec, PortType, PoseConvention, Registry,
 };
 use cellflow_engine::diagnostic::DiagnosticKind;
 use cellflow_engine::loader::{GraphSource, load_graph};
@@ -36,9 +37,49 @@ impl Operator for ImageSink {
     }
 }
 
+/// A sink with one parameter of each list type, for the list fixtures (`list_*.yaml`,
+/// `pose_quaternion.yaml`), so they do not depend on which built-in operator uses which type.
+struct Arm;
+
+impl Operator for Arm {
+    fn spec() -> OperatorSpec {
+        let joint = std::f64::consts::TAU;
+        OperatorSpec::new("test/arm", OperatorKind::Sink, "list parameters (golden tests)")
+            .input(PortSpec::new("in", PortType::Any, "anything").optional())
+            .param(ParamSpec::with_default(
+                "joints",
+                ParamType::FloatList { len: ListLen::exactly(6), min: Some(-joint), max: Some(joint) },
+                [0.0; 6],
+                "joint angles (rad)",
+            ))
+            .param(ParamSpec::with_default(
+                "classes",
+                ParamType::StringList { len: ListLen::between(1, 16) },
+                ["floor"],
+                "class names",
+            ))
+            .param(ParamSpec::with_default(
+                "capsules",
+                ParamType::FloatRows { columns: 7, rows: ListLen::any(), min: Some(-5.0), max: Some(5.0) },
+                ParamValue::List(vec![]),
+                "capsules [ax, ay, az, bx, by, bz, radius] (m)",
+            ))
+            .param(ParamSpec::with_default(
+                "tcp",
+                ParamType::Pose(PoseConvention::XyzQuaternion),
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+                "tool centre point in the base frame",
+            ))
+    }
+
+    fn new(_: &Params, _: &InitContext) -> Result<Arm, OperatorError> {
+        Ok(Arm)
+    }
+}
+
 fn registry() -> Registry {
     let mut registry = cellflow_cli::builtin_registry();
-    registry.register::<ImageSink>();
+    registry.register::<ImageSink>().register::<Arm>();
     registry
 }
 

@@ -114,12 +114,14 @@ impl ListLen {
         n >= self.min && self.max.is_none_or(|m| n <= m)
     }
 
-    /// `6 numbers`, `1 to 4 strings`, `any number of rows`.
+    /// `6 numbers`, `1 to 4 strings`, `at least 1 row`, or just `rows` when any number will
+    /// do; `what` is the plural.
     pub fn describe(&self, what: &str) -> String {
+        let counted = |n: usize| if n == 1 { what.strip_suffix('s').unwrap_or(what) } else { what };
         match (self.min, self.max) {
-            (a, Some(b)) if a == b => format!("{a} {what}"),
-            (0, None) => format!("any number of {what}"),
-            (a, None) => format!("at least {a} {what}"),
+            (a, Some(b)) if a == b => format!("{a} {}", counted(a)),
+            (0, None) => what.to_string(),
+            (a, None) => format!("at least {a} {}", counted(a)),
             (a, Some(b)) => format!("{a} to {b} {what}"),
         }
     }
@@ -286,7 +288,10 @@ fn check_number(v: &ParamValue, min: Option<f64>, max: Option<f64>) -> Result<()
     let Some(x) = v.as_f64() else {
         return Err(format!("{} is not a number", v.type_name()));
     };
-    if !x.is_finite() || min.is_some_and(|m| x < m) || max.is_some_and(|m| x > m) {
+    if !x.is_finite() {
+        return Err(format!("{x} is not a finite number"));
+    }
+    if min.is_some_and(|m| x < m) || max.is_some_and(|m| x > m) {
         return Err(format!("{x} is outside {}", range_text(min, max)));
     }
     Ok(())

@@ -4,7 +4,7 @@
 use std::io::{self, Write};
 use std::process::ExitCode;
 
-use cellflow_api::{OperatorSpec, ParamSpec, ParamType, PortSpec, PortType, Registry};
+use cellflow_api::{OperatorSpec, ParamSpec, ParamType, PortSpec, PortType, PoseConvention, Registry};
 
 #[derive(clap::Args)]
 pub struct OpsArgs {
@@ -37,7 +37,14 @@ fn write_ops(args: &OpsArgs, registry: &Registry, out: &mut dyn Write) -> anyhow
             OpsFormat::Json => {
                 let list: Vec<serde_json::Value> = registry
                     .iter()
-                    .map(|e| serde_json::json!({ "name": e.spec.name, "kind": kind_name(&e.spec), "summary": e.spec.summary }))
+                    .map(|e| {
+                        serde_json::json!({
+                            "name": e.spec.name,
+                            "kind": kind_name(&e.spec),
+                            "summary": e.spec.summary,
+                            "source": e.spec.source,
+                        })
+                    })
                     .collect();
                 writeln!(out, "{}", serde_json::to_string_pretty(&list)?)?;
             }
@@ -248,15 +255,23 @@ fn param_type_text(ty: &ParamType) -> String {
                 if each.is_empty() { String::new() } else { format!(", each{each}") }
             )
         }
-        ParamType::Pose(convention) => format!("pose {}", convention.describe()),
+        ParamType::Pose(PoseConvention::XyzQuaternion) => "pose [x, y, z, qx, qy, qz, qw]".into(),
+        ParamType::Pose(PoseConvention::XyzRotationVector) => "pose [x, y, z, rx, ry, rz]".into(),
     }
 }
+
+/// Cells longer than this do not widen their column: they push the rest of their own row
+/// right instead, so one long default or type does not spread every other row apart.
+const MAX_ALIGNED_WIDTH: usize = 36;
 
 /// Left-aligned columns, two spaces apart; the last column is not padded.
 fn write_table(rows: &[Vec<String>], indent: &str, out: &mut dyn Write) -> io::Result<()> {
     let columns = rows.iter().map(Vec::len).max().unwrap_or(0);
     let widths: Vec<usize> = (0..columns)
-        .map(|c| rows.iter().filter_map(|r| r.get(c)).map(|s| s.chars().count()).max().unwrap_or(0))
+        .map(|c| {
+            let fitting = rows.iter().filter_map(|r| r.get(c)).map(|s| s.chars().count());
+            fitting.filter(|&w| w <= MAX_ALIGNED_WIDTH).max().unwrap_or(0)
+        })
         .collect();
     for row in rows {
         let mut line = indent.to_string();
@@ -275,6 +290,7 @@ fn write_table(rows: &[Vec<String>], indent: &str, out: &mut dyn Write) -> io::R
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cellflow_api::ListLen;
 
     fn run(name: Option<&str>, format: OpsFormat) -> anyhow::Result<String> {
         let args = OpsArgs { name: name.map(str::to_string), format };
@@ -295,11 +311,12 @@ mod tests {
     }
 
     #[test]
-    fn json_list_has_name_kind_summary() {
+    fn json_list_has_name_kind_summary_source() {
         let json: serde_json::Value = serde_json::from_str(&run(None, OpsFormat::Json).expect("lists")).expect("json");
         let list = json.as_array().expect("an array");
         assert_eq!(list.len(), cellflow_cli::builtin_registry().len());
         assert!(list.iter().all(|op| op["name"].is_string() && op["kind"].is_string() && op["summary"].is_string()));
+        assert!(list.iter().all(|op| op["source"].as_str().is_some_and(|s| s.ends_with(".rs"))), "{json}");
     }
 
     #[test]
@@ -343,5 +360,24 @@ mod tests {
         assert_eq!(param_type_text(&ParamType::Int { min: Some(0), max: None }), "integer >= 0");
         assert_eq!(param_type_text(&ParamType::Float { min: Some(0.0), max: Some(1.5) }), "number in 0..=1.5");
         assert_eq!(param_type_text(&ParamType::Choice(&["a", "b"])), "one of a|b");
+        let joints = ParamType::FloatList { len: ListLen::exactly(6), min: Some(-3.5), max: Some(3.5) };
+        assert_eq!(param_type_text(&joints), "list of 6 numbers, each in -3.5..=3.5");
+        assert_eq!(param_type_text(&ParamType::StringList { len: ListLen::any() }), "list of strings");
+        let rows = ParamType::FloatRows { columns: 7, rows: ListLen::any(), min: None, max: None };
+        assert_eq!(param_type_text(&rows), "list of rows of 7 numbers");
+        assert_eq!(param_type_text(&ParamType::Pose(PoseConvention::XyzQuaternion)), "pose [x, y, z, qx, qy, qz, qw]");
+    }
+
+    #[test]
+    fn a_long_cell_does_not_widen_its_column() {
+        let rows = vec![
+            vec!["a".to_string(), "short".to_string(), "doc a".to_string()],
+            vec!["b".to_string(), "x".repeat(50), "doc b".to_string()],
+        ];
+        let mut out = Vec::new();
+        write_table(&rows, "", &mut out).expect("writes");
+        let text = String::from_utf8(out).expect("utf-8");
+        assert_eq!(text.lines().next(), Some("a  short  doc a"));
+        assert_eq!(text.lines().nth(1), Some(format!("b  {}  doc b", "x".repeat(50)).as_str()));
     }
 }

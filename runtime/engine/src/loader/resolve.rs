@@ -21,8 +21,8 @@ use super::DiagnosticSink;
 use super::document::{GraphDoc, InputDoc, NodeDoc};
 use super::input_source::SourceRef;
 use super::nearest::{quoted_list, suggestion};
-use super::param_value::{self, ParamProblem};
-use super::yaml_tree::{self, Position, YamlValue};
+use super::param_value::{self, ParamProblem, ProblemKind};
+use super::yaml_tree::{self, Position, YamlNode, YamlValue};
 use crate::diagnostic::DiagnosticKind;
 use crate::model::{Graph, InputSource, Node, NodeInput, NodeOutput};
 use crate::overrides::Override;
@@ -145,7 +145,7 @@ fn resolve_params(
             continue;
         };
         written.push(param.name);
-        match param_value::typed(param, &value.value) {
+        match param_value::typed(param, value) {
             Ok(typed) => {
                 let typed = match (&param.ty, typed) {
                     (ParamType::Path, ParamValue::String(path)) => {
@@ -192,15 +192,13 @@ fn resolve_params(
                 values.insert(param.name, typed);
             }
             Err(problem) => {
+                // An element's position is within the value text, which starts at `value_column`.
+                let (column, len) = match problem.at {
+                    Some(at) if at.line == 1 => (o.value_column() + at.column.saturating_sub(1), at.len.max(1)),
+                    _ => (o.value_column(), value_len),
+                };
                 let (message, hint) = param_problem_text(node, param.name, problem);
-                sink.override_error(
-                    number,
-                    argument,
-                    o.value_column(),
-                    value_len,
-                    format!("`--set`: {message}"),
-                    Some(hint),
-                );
+                sink.override_error(number, argument, column, len, format!("`--set`: {message}"), Some(hint));
             }
         }
     }
@@ -225,18 +223,19 @@ fn resolve_params(
     params
 }
 
-/// A `--set` value read as one YAML scalar, so `30` is an integer and `true` a boolean, exactly
-/// as in the file. An empty value is the empty string (which path parameters read as "unset").
-fn override_value(text: &str) -> Result<YamlValue, String> {
+/// A `--set` value read as one YAML value, so `30` is an integer, `true` a boolean and
+/// `[0, 1.5, 3]` a sequence, exactly as in the file; positions in it are columns of the value
+/// text. An empty value is the empty string (which path parameters read as "unset").
+fn override_value(text: &str) -> Result<YamlNode, String> {
     if text.trim().is_empty() {
-        return Ok(YamlValue::String(String::new()));
+        return Ok(YamlNode { value: YamlValue::String(String::new()), pos: Position { line: 1, column: 1, len: 0 } });
     }
     match yaml_tree::parse(text) {
         Ok(node) => match node.value {
-            YamlValue::Seq(_) | YamlValue::Map(_) => {
-                Err(format!("is {}; `--set` takes a single value", node.value.kind_name()))
+            YamlValue::Map(_) => {
+                Err(format!("is {}; `--set` takes a single value or a sequence `[a, b, c]`", node.value.kind_name()))
             }
-            value => Ok(value),
+            _ => Ok(node),
         },
         Err(err) => Err(format!("is not a valid YAML value ({})", err.message)),
     }
@@ -285,21 +284,16 @@ mod path_tests {
 }
 
 fn param_problem_text(node: &str, param: &str, problem: ParamProblem) -> (String, String) {
-    match problem {
-        ParamProblem::WrongType { expected, found, hint } => {
-            (format!("parameter `{param}` of node `{node}` should be {expected}, found {found}"), hint)
-        }
-        ParamProblem::OutOfRange { reason, hint } => {
-            (format!("parameter `{param}` of node `{node}` is out of range: {reason}"), hint)
-        }
-    }
+    (format!("parameter `{param}` of node `{node}` {}", problem.what), problem.hint)
 }
 
+/// Reports a parameter's problem at the element it is in, or at the whole value.
 fn report_param_problem(sink: &mut DiagnosticSink, node: &str, param: &str, pos: Position, problem: ParamProblem) {
-    let kind = match problem {
-        ParamProblem::WrongType { .. } => DiagnosticKind::ParamType,
-        ParamProblem::OutOfRange { .. } => DiagnosticKind::ParamRange,
+    let kind = match problem.kind {
+        ProblemKind::WrongType => DiagnosticKind::ParamType,
+        ProblemKind::OutOfRange => DiagnosticKind::ParamRange,
     };
+    let pos = problem.at.unwrap_or(pos);
     let (message, hint) = param_problem_text(node, param, problem);
     sink.error(kind, pos, message, Some(hint));
 }

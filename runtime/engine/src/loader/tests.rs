@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use cellflow_api::{
-    InitContext, Operator, OperatorError, OperatorKind, OperatorSpec, ParamSpec, ParamType, ParamValue, Params,
-    PortSpec, PortType, QueuePolicy, Registry,
+    InitContext, ListLen, Operator, OperatorError, OperatorKind, OperatorSpec, ParamSpec, ParamType, ParamValue,
+    Params, PortSpec, PortType, PoseConvention, QueuePolicy, Registry,
 };
 use cellflow_schemas::type_names;
 
@@ -75,9 +75,28 @@ fake_operator!(
         .param(ParamSpec::with_default("label", ParamType::String, "", "prefix"))
 );
 
+fake_operator!(
+    FakeArm,
+    OperatorSpec::new("test/arm", OperatorKind::Sink, "list parameters")
+        .input(PortSpec::new("in", PortType::Any, "anything").optional())
+        .param(ParamSpec::with_default(
+            "joints",
+            ParamType::FloatList { len: ListLen::exactly(3), min: Some(-3.0), max: Some(3.0) },
+            [0.0, 0.0, 0.0],
+            "rad"
+        ))
+        .param(ParamSpec::with_default(
+            "tcp",
+            ParamType::Pose(PoseConvention::XyzQuaternion),
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            "m"
+        ))
+);
+
 fn registry() -> Registry {
     let mut registry = Registry::new();
     registry
+        .register::<FakeArm>()
         .register::<FakeCamera>()
         .register::<FakeCloud>()
         .register::<FakePass>()
@@ -575,4 +594,32 @@ fn spin_us_out_of_range_is_an_invalid_value() {
     let (kind, line, _, message) = single(&text);
     assert_eq!((kind, line), (DiagnosticKind::InvalidValue, 14));
     assert!(message.contains("`spin_us` should be an integer from 0 to 1000000"), "{message}");
+}
+
+#[test]
+fn list_parameters_are_sequences_in_the_file_and_after_set() {
+    let text = "graph: x\nnodes:\n  arm:\n    op: test/arm\n    params:\n      joints:\n        - 0.5\n        - -1\n        - 2\n";
+    let graph = load(text).unwrap_or_else(|d| panic!("{}", d.render_short()));
+    assert_eq!(graph.nodes[0].params.get("joints"), Some(&ParamValue::from([0.5, -1.0, 2.0])));
+
+    let graph = load_with(text, &["arm.joints=[1, 2, 3]"]).unwrap_or_else(|d| panic!("{}", d.render_short()));
+    assert_eq!(graph.nodes[0].params.get("joints"), Some(&ParamValue::from([1.0, 2.0, 3.0])));
+
+    // A problem inside the list points at the element, in the file and in the `--set` argument.
+    let bad = text.replace("- -1", "- -7");
+    assert_eq!(problems(load(&bad)), [(DiagnosticKind::ParamRange, 8, 11)]);
+    let diagnostics = load_with(text, &["arm.joints=[1, x, 3]", "arm.joints=[1, 2]"]).expect_err("problems");
+    let found: Vec<_> = diagnostics.iter().map(|d| (d.line, d.column, d.len, d.message.as_str())).collect();
+    assert_eq!(
+        found,
+        [
+            (
+                1,
+                16,
+                1,
+                "`--set`: parameter `joints` of node `arm` should be a list of numbers, but element 2 of 3 is a string"
+            ),
+            (2, 12, 6, "`--set`: parameter `joints` of node `arm` has 2 numbers, expected 3 numbers"),
+        ]
+    );
 }
