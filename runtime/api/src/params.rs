@@ -42,6 +42,10 @@ impl std::fmt::Display for ParamValue {
         match self {
             ParamValue::Bool(v) => write!(f, "{v}"),
             ParamValue::Int(v) => write!(f, "{v}"),
+            // Exponent form for the very large and very small, so `1e300` does not print as 301 digits.
+            ParamValue::Float(v) if *v != 0.0 && v.is_finite() && !(1e-5..1e16).contains(&v.abs()) => {
+                write!(f, "{v:e}")
+            }
             ParamValue::Float(v) => write!(f, "{v}"),
             ParamValue::String(v) => write!(f, "{v:?}"),
             ParamValue::List(items) => {
@@ -286,5 +290,8 @@ mod tests {
         assert!(matches!(params.f64_array::<3>("joints"), Err(ParamError::Invalid { .. })));
         assert!(matches!(params.f64_list("fps"), Err(ParamError::WrongType { .. })));
         assert_eq!(params.get("joints").unwrap().to_string(), "[0, -1.57, 1.57, -1.57, -1.57, 0]");
+        assert_eq!(ParamValue::Float(1e300).to_string(), "1e300");
+        assert_eq!(ParamValue::Float(-2.5e-300).to_string(), "-2.5e-300");
+        assert_eq!(ParamValue::Float(0.0001).to_string(), "0.0001");
     }
 }

@@ -292,7 +292,7 @@ fn check_number(v: &ParamValue, min: Option<f64>, max: Option<f64>) -> Result<()
         return Err(format!("{x} is not a finite number"));
     }
     if min.is_some_and(|m| x < m) || max.is_some_and(|m| x > m) {
-        return Err(format!("{x} is outside {}", range_text(min, max)));
+        return Err(format!("{} is outside {}", ParamValue::Float(x), range_text(min, max)));
     }
     Ok(())
 }

@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
-use cellflow_engine::executor::{Event, Executor, GraphSnapshot, Outcome, RunReport};
+use cellflow_engine::executor::{Event, Executor, GraphSnapshot, MAX_GRACE_PERIOD, Outcome, RunReport};
 use cellflow_engine::overrides::Override;
 
 use crate::check::{DiagnosticFormat, LoadFailure, load, write_failure};
@@ -41,7 +41,7 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
     /// How long queues may drain after Ctrl-C or SIGTERM before they are abandoned (`2s`, `500ms`).
-    #[arg(long, default_value = "2s", value_parser = parse_duration)]
+    #[arg(long, default_value = "2s", value_parser = parse_grace_period)]
     grace_period: Duration,
 }
 
@@ -143,6 +143,15 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// A duration of at most [`MAX_GRACE_PERIOD`] (one hour).
+fn parse_grace_period(text: &str) -> Result<Duration, String> {
+    let grace = parse_duration(text)?;
+    if grace > MAX_GRACE_PERIOD {
+        return Err(format!("`{text}` is longer than the longest grace period, {} s", MAX_GRACE_PERIOD.as_secs()));
+    }
+    Ok(grace)
+}
+
 /// Parses `2s`, `500ms`, `250us`, `1.5s`, or a bare number of seconds.
 fn parse_duration(text: &str) -> Result<Duration, String> {
     let text = text.trim();
@@ -179,5 +188,9 @@ mod tests {
         assert_eq!(parse_duration("250us"), Ok(Duration::from_micros(250)));
         assert!(parse_duration("soon").is_err());
         assert!(parse_duration("3 fortnights").is_err());
+        assert!(parse_duration("99999999999999999999999").is_err(), "beyond what a Duration holds");
+        assert_eq!(parse_grace_period("1h").ok(), None);
+        assert_eq!(parse_grace_period("3600s"), Ok(MAX_GRACE_PERIOD));
+        assert!(parse_grace_period("3601").is_err());
     }
 }

@@ -7,6 +7,30 @@ use std::time::Duration;
 
 use cellflow_api::{Params, QueuePolicy};
 
+/// How far the numbers a graph file gives the engine itself may go. The loader refuses anything
+/// outside with a diagnostic, so that no queue, timer or back-off the engine builds from a file
+/// can overflow a `Duration`, an `Instant` or an allocation.
+pub mod bounds {
+    use std::time::Duration;
+
+    /// The deepest input queue (`queue:`): 1024 messages. A crossing edge reserves address space
+    /// for every slot, so depth is not free even when the queue stays empty.
+    pub const MAX_QUEUE_DEPTH: usize = 1024;
+    /// The longest a receiver across processes polls before it sleeps (`spin_us:`): one second.
+    pub const MAX_SPIN_US: u64 = 1_000_000;
+    /// The shortest timer period (`timer/10us`, `timer/hz/100000`); shorter ones would only spin.
+    pub const MIN_TIMER_PERIOD: Duration = Duration::from_micros(10);
+    /// The longest timer period (`timer/86400s`): one day.
+    pub const MAX_TIMER_PERIOD: Duration = Duration::from_secs(86_400);
+    /// The most restarts `restart: { max_restarts }` allows within one window.
+    pub const MAX_RESTARTS: u32 = 10_000;
+    /// `restart: { window_s }` from one millisecond to one day.
+    pub const MIN_RESTART_WINDOW: Duration = Duration::from_millis(1);
+    pub const MAX_RESTART_WINDOW: Duration = Duration::from_secs(86_400);
+    /// The longest back-off before a restart (`backoff_ms`, `max_backoff_ms`): one hour.
+    pub const MAX_BACKOFF: Duration = Duration::from_secs(3_600);
+}
+
 /// A graph that passed validation.
 #[derive(Clone, Debug)]
 pub struct Graph {
@@ -99,7 +123,7 @@ pub struct NodeInput {
     pub source: InputSource,
     /// Resolved message type name of what arrives (for `timer/...`, `cellflow/Tick`).
     pub type_name: String,
-    /// Queue depth (>= 1) and what a full queue does.
+    /// Queue depth (1 to [`bounds::MAX_QUEUE_DEPTH`]) and what a full queue does.
     pub queue: usize,
     pub policy: QueuePolicy,
     /// Only for an input fed across processes: how long its receiver polls the shared-memory

@@ -129,6 +129,34 @@ fn a_node_stuck_past_the_grace_period_is_abandoned_and_the_run_still_returns() {
 }
 
 #[test]
+fn a_constructor_that_panics_is_reported_with_its_node_and_nothing_starts() {
+    let seen = probe("panic-build");
+    let graph = GraphBuilder::new("panic-build")
+        .node("ok", "test/count", Params::new().with("probe", "panic-build"))
+        .node("detector", "test/pass", Params::new().with("mode", "panic-in-new"))
+        .input("in", "ok.out", 2, QueuePolicy::Block)
+        .node("sink", "test/collect", Params::new().with("probe", "panic-build"))
+        .input("in", "detector.out", 2, QueuePolicy::Block)
+        .build();
+    let registry = registry();
+    let Err(StartError::Nodes(failures)) = Executor::new(&graph, &registry).start() else {
+        panic!("the start must fail");
+    };
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    assert!(
+        matches!(&failures[0], NodeStartError::BuildPanicked { node, op, panic }
+            if node == "detector" && op == "test/pass" && panic == "test/pass was told to panic while it was built"),
+        "{failures:?}"
+    );
+    let text = StartError::Nodes(failures).to_string();
+    assert_eq!(
+        text,
+        "node `detector` (test/pass) panicked while it was built: test/pass was told to panic while it was built"
+    );
+    assert!(seen.try_recv().is_err(), "no node ran");
+}
+
+#[test]
 fn a_node_that_cannot_be_built_is_named_and_nothing_starts() {
     let seen = probe("no-build");
     let graph = GraphBuilder::new("no-build")

@@ -28,6 +28,7 @@ mod control;
 mod node_runner;
 mod timer;
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -50,6 +51,10 @@ use node_runner::{NodeEmitter, NodeRunner, OutputWiring, RunnerInput};
 
 /// How long queues may drain after a stop request before they are abandoned.
 pub const DEFAULT_GRACE_PERIOD: Duration = Duration::from_secs(2);
+
+/// The longest grace period a run takes (`cellflow run --grace-period` refuses more); longer
+/// ones are cut to this, so that a deadline computed from one always exists.
+pub const MAX_GRACE_PERIOD: Duration = Duration::from_secs(3_600);
 
 /// How long [`RunningGraph::wait`] still waits, after abandoning queues, for nodes stuck inside
 /// an operator call before it gives up on them (their threads are left to die with the process).
@@ -83,9 +88,10 @@ impl<'a> Executor<'a> {
         self
     }
 
-    /// How long queues may drain after a stop request (default [`DEFAULT_GRACE_PERIOD`]).
+    /// How long queues may drain after a stop request (default [`DEFAULT_GRACE_PERIOD`], at
+    /// most [`MAX_GRACE_PERIOD`]).
     pub fn grace_period(mut self, grace_period: Duration) -> Executor<'a> {
-        self.grace_period = grace_period;
+        self.grace_period = grace_period.min(MAX_GRACE_PERIOD);
         self
     }
 
@@ -166,10 +172,17 @@ impl<'a> Executor<'a> {
                 node_id: node.id.clone(),
                 input_names: node.inputs.iter().map(|i| i.name.clone()).collect(),
             };
-            match entry.build(&node.params, &ctx) {
-                Ok(operator) => built.push(Some((operator, entry.spec.kind, entry.spec.outputs.clone()))),
-                Err(error) => {
+            // A constructor is operator code like `on_input`: a panic in it is reported with the
+            // node, and the graph does not start, instead of taking the process down.
+            match catch_unwind(AssertUnwindSafe(|| entry.build(&node.params, &ctx))) {
+                Ok(Ok(operator)) => built.push(Some((operator, entry.spec.kind, entry.spec.outputs.clone()))),
+                Ok(Err(error)) => {
                     failures.push(NodeStartError::Build { node: node.id.clone(), op: node.op.clone(), error });
+                    built.push(None);
+                }
+                Err(payload) => {
+                    let panic = node_runner::panic_text(payload.as_ref());
+                    failures.push(NodeStartError::BuildPanicked { node: node.id.clone(), op: node.op.clone(), panic });
                     built.push(None);
                 }
             }
@@ -492,6 +505,9 @@ pub enum NodeStartError {
     /// The operator's constructor failed (a file that does not exist, a bad parameter combination).
     #[error("node `{node}` ({op}): {error}")]
     Build { node: String, op: String, error: OperatorError },
+    /// The operator's constructor panicked: a bug in the operator, caught and reported.
+    #[error("node `{node}` ({op}) panicked while it was built: {panic}")]
+    BuildPanicked { node: String, op: String, panic: String },
     #[error("node `{node}`: input `{input}` reads `{from}`, which no node provides")]
     MissingSource { node: String, input: String, from: String },
     /// An edge to another process was attached to an output that does not exist.
@@ -504,6 +520,7 @@ impl NodeStartError {
         match self {
             NodeStartError::UnknownOperator { node, .. }
             | NodeStartError::Build { node, .. }
+            | NodeStartError::BuildPanicked { node, .. }
             | NodeStartError::MissingSource { node, .. }
             | NodeStartError::UnknownOutlet { node, .. } => node,
         }

@@ -245,7 +245,7 @@ fn guarded<T>(call: impl FnOnce() -> Result<T, OperatorError>) -> CallOutcome<T>
     }
 }
 
-fn panic_text(payload: &(dyn Any + Send)) -> String {
+pub(crate) fn panic_text(payload: &(dyn Any + Send)) -> String {
     if let Some(s) = payload.downcast_ref::<&str>() {
         (*s).to_string()
     } else if let Some(s) = payload.downcast_ref::<String>() {

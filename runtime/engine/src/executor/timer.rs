@@ -8,10 +8,12 @@ use std::time::{Duration, Instant};
 use cellflow_schemas::{Tick, monotonic_ns};
 
 use super::edge::EdgeSender;
+use crate::model::bounds::MIN_TIMER_PERIOD;
 use crate::stop_signal::StopSignal;
 
-/// The shortest period a timer keeps; shorter ones would only spin.
-const MIN_PERIOD: Duration = Duration::from_micros(10);
+/// The shortest period a timer keeps (the loader refuses shorter ones; a graph built in code
+/// gets this instead): shorter ones would only spin.
+const MIN_PERIOD: Duration = MIN_TIMER_PERIOD;
 
 /// Starts a timer feeding `sender` every `period` until `stop` is raised or the consumer ends.
 ///

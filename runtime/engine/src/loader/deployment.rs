@@ -10,7 +10,8 @@ use super::document::NodeDoc;
 use super::nearest;
 use super::yaml_tree::{Located, YamlNode, YamlValue};
 use crate::diagnostic::DiagnosticKind;
-use crate::model::{Backoff, RestartPolicy};
+use crate::model::RestartPolicy;
+use crate::model::bounds::{MAX_BACKOFF, MAX_RESTART_WINDOW, MAX_RESTARTS, MIN_RESTART_WINDOW};
 
 const RESTART_FIELDS: &[&str] = &["policy", "max_restarts", "window_s", "backoff_ms", "max_backoff_ms"];
 
@@ -61,55 +62,53 @@ fn policy_by_name(name: &str, at: &YamlNode, sink: &mut DiagnosticSink) -> Optio
 fn read_restart_map(value: &YamlNode, sink: &mut DiagnosticSink) -> Option<RestartPolicy> {
     let entries = value.as_map()?;
     let mut name = None;
-    let (mut max_restarts, mut window, mut backoff) = (5u32, Duration::from_secs(60), Backoff::default());
+    let defaults = RestartPolicy::on_failure();
+    let RestartPolicy::OnFailure { mut max_restarts, mut window, mut backoff } = defaults else { return None };
     let mut ok = true;
     for (key, field) in entries {
-        let Some(key_text) = key.as_str() else { continue };
-        let number = |sink: &mut DiagnosticSink, min: f64| -> Option<f64> {
-            let v = match field.value {
-                YamlValue::Int(v) => v as f64,
-                YamlValue::Float(v) => v,
-                _ => f64::NAN,
-            };
-            if v.is_finite() && v >= min {
-                Some(v)
-            } else {
-                let message = format!("`restart.{key_text}` should be a number >= {min}");
-                sink.error(DiagnosticKind::InvalidValue, field.pos, message, None);
-                None
-            }
+        let Some(key_text) = key.as_str() else {
+            let message = format!("expected a field name as key in `restart`, found {}", key.value.kind_name());
+            let hint = format!("`restart` has the fields {}", nearest::quoted_list(RESTART_FIELDS));
+            sink.error(DiagnosticKind::InvalidValue, key.pos, message, Some(hint));
+            ok = false;
+            continue;
         };
-        match key_text {
-            "policy" => match &field.value {
-                YamlValue::String(text) => name = policy_by_name(text, field, sink).map(|p| p.name()),
-                _ => {
-                    sink.error(DiagnosticKind::InvalidValue, field.pos, "`restart.policy` should be a string", None);
-                    ok = false;
+        let parsed = match key_text {
+            "policy" => {
+                match &field.value {
+                    YamlValue::String(text) => name = policy_by_name(text, field, sink).map(|p| p.name()),
+                    _ => {
+                        let hint = format!("one of {}", nearest::quoted_list(&RestartPolicy::NAMES));
+                        sink.error(
+                            DiagnosticKind::InvalidValue,
+                            field.pos,
+                            "`restart.policy` should be a string",
+                            Some(hint),
+                        );
+                        ok = false;
+                    }
                 }
-            },
-            "max_restarts" => match number(sink, 0.0) {
-                Some(v) if v.fract() == 0.0 && v <= u32::MAX as f64 => max_restarts = v as u32,
-                _ => ok = false,
-            },
-            "window_s" => match number(sink, 0.001) {
-                Some(v) => window = Duration::from_secs_f64(v),
-                None => ok = false,
-            },
-            "backoff_ms" => match number(sink, 0.0) {
-                Some(v) => backoff.initial = Duration::from_secs_f64(v / 1e3),
-                None => ok = false,
-            },
-            "max_backoff_ms" => match number(sink, 0.0) {
-                Some(v) => backoff.max = Duration::from_secs_f64(v / 1e3),
-                None => ok = false,
-            },
+                continue;
+            }
+            "max_restarts" => {
+                bounded(field, key_text, 0.0, f64::from(MAX_RESTARTS), "", true, sink).map(|v| max_restarts = v as u32)
+            }
+            "window_s" => {
+                let (min, max) = (MIN_RESTART_WINDOW.as_secs_f64(), MAX_RESTART_WINDOW.as_secs_f64());
+                bounded(field, key_text, min, max, " s", false, sink).map(|v| window = Duration::from_secs_f64(v))
+            }
+            "backoff_ms" => bounded(field, key_text, 0.0, MAX_BACKOFF.as_secs_f64() * 1e3, " ms", false, sink)
+                .map(|v| backoff.initial = Duration::from_secs_f64(v / 1e3)),
+            "max_backoff_ms" => bounded(field, key_text, 0.0, MAX_BACKOFF.as_secs_f64() * 1e3, " ms", false, sink)
+                .map(|v| backoff.max = Duration::from_secs_f64(v / 1e3)),
             other => {
                 let message = format!("unknown field `{other}` in `restart`");
                 let hint = nearest::suggestion(other, RESTART_FIELDS.iter().copied(), "valid fields", "");
                 sink.error(DiagnosticKind::UnknownField, key.pos, message, Some(hint));
-                ok = false;
+                None
             }
-        }
+        };
+        ok &= parsed.is_some();
     }
     let Some(name) = name else {
         if ok {
@@ -126,6 +125,38 @@ fn read_restart_map(value: &YamlNode, sink: &mut DiagnosticSink) -> Option<Resta
         "always" => RestartPolicy::Always { backoff },
         _ => RestartPolicy::OnFailure { max_restarts, window, backoff },
     })
+}
+
+/// A number field of `restart:` within `min..=max` (a whole number when `whole`), or a reported
+/// problem. The bounds keep every duration made from it representable.
+fn bounded(
+    field: &YamlNode,
+    key: &str,
+    min: f64,
+    max: f64,
+    unit: &str,
+    whole: bool,
+    sink: &mut DiagnosticSink,
+) -> Option<f64> {
+    let v = match field.value {
+        YamlValue::Int(v) => Some(v as f64),
+        YamlValue::Float(v) if !whole || v.fract() == 0.0 => Some(v),
+        _ => None,
+    };
+    if let Some(v) = v.filter(|v| v.is_finite() && (min..=max).contains(v)) {
+        return Some(v);
+    }
+    let what = if whole { "an integer" } else { "a number" };
+    let found = field.shown();
+    let message = format!("`restart.{key}` should be {what} from {min} to {max}{unit}, found {found}");
+    let hint = match key {
+        "max_restarts" => "restarts allowed within `window_s` before the process stays down",
+        "window_s" => "the window (s) over which `max_restarts` is counted",
+        "backoff_ms" => "the wait (ms) before the first restart; it doubles up to `max_backoff_ms`",
+        _ => "the longest wait (ms) between restarts",
+    };
+    sink.error(DiagnosticKind::InvalidValue, field.pos, message, Some(hint.to_string()));
+    None
 }
 
 /// `restart:` needs a `process:`, and the nodes of one process name the same policy (or none).

@@ -14,6 +14,7 @@ use super::input_source::{self, SourceRef};
 use super::nearest;
 use super::yaml_tree::{Located, Position, YamlNode, YamlValue};
 use crate::diagnostic::DiagnosticKind;
+use crate::model::bounds::{MAX_QUEUE_DEPTH, MAX_SPIN_US};
 use crate::model::{Deployment, ErrorPolicy, RestartPolicy};
 
 /// The graph file, shape-checked.
@@ -232,19 +233,26 @@ fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink
                         }
                     }
                     "queue" => match field.value {
-                        YamlValue::Int(depth) if depth >= 1 => input.queue = usize::try_from(depth).ok(),
+                        YamlValue::Int(depth) if (1..=MAX_QUEUE_DEPTH as i64).contains(&depth) => {
+                            input.queue = usize::try_from(depth).ok()
+                        }
                         _ => {
-                            let message = format!("`queue` should be an integer >= 1, found {}", describe_value(field));
+                            let message = format!(
+                                "`queue` should be an integer from 1 to {MAX_QUEUE_DEPTH}, found {}",
+                                field.shown()
+                            );
                             let hint = "the queue depth is how many messages wait for this input".to_string();
                             sink.error(DiagnosticKind::InvalidValue, field.pos, message, Some(hint));
                         }
                     },
                     "spin_us" => match field.value {
-                        YamlValue::Int(us) if (0..=1_000_000).contains(&us) => input.spin_us = u64::try_from(us).ok(),
+                        YamlValue::Int(us) if (0..=MAX_SPIN_US as i64).contains(&us) => {
+                            input.spin_us = u64::try_from(us).ok()
+                        }
                         _ => {
                             let message = format!(
-                                "`spin_us` should be an integer from 0 to 1000000, found {}",
-                                describe_value(field)
+                                "`spin_us` should be an integer from 0 to {MAX_SPIN_US}, found {}",
+                                field.shown()
                             );
                             let hint =
                                 "microseconds a receiver in another process polls before it sleeps (0: sleep at once)";
@@ -404,12 +412,5 @@ fn optional_mapping(value: &YamlNode, field: &str, of: &str, sink: &mut Diagnost
             sink.error(DiagnosticKind::InvalidValue, value.pos, message, Some(hint));
             None
         }
-    }
-}
-
-fn describe_value(node: &YamlNode) -> String {
-    match &node.value {
-        YamlValue::Int(v) => v.to_string(),
-        other => other.kind_name().to_string(),
     }
 }

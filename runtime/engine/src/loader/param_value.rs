@@ -190,11 +190,11 @@ fn number(
         }
     };
     if !x.is_finite() {
-        let what = format!("is out of range: {label} is {x}, not a finite number");
+        let what = format!("is out of range: {label} is {}, not a finite number", ParamValue::Float(x));
         return Err(ParamProblem::out_of_range(what, describe(spec), Some(element.pos)));
     }
     if min.is_some_and(|m| x < m) || max.is_some_and(|m| x > m) {
-        let what = format!("is out of range: {label} is {x}, outside {}", range_text(min, max));
+        let what = format!("is out of range: {label} is {}, outside {}", ParamValue::Float(x), range_text(min, max));
         return Err(ParamProblem::out_of_range(what, describe(spec), Some(element.pos)));
     }
     Ok(x)

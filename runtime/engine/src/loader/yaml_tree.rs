@@ -80,6 +80,15 @@ impl YamlValue {
 }
 
 impl YamlNode {
+    /// A number as a message quotes it (`-1`, `2.5`, `1e300`), or the kind of anything else.
+    pub fn shown(&self) -> String {
+        match &self.value {
+            YamlValue::Int(v) => v.to_string(),
+            YamlValue::Float(v) => cellflow_api::ParamValue::Float(*v).to_string(),
+            other => other.kind_name().to_string(),
+        }
+    }
+
     pub fn as_str(&self) -> Option<&str> {
         match &self.value {
             YamlValue::String(s) => Some(s),

@@ -21,6 +21,7 @@ use super::{
     ShmParticipant, ShmReceiver, ShmRecvError, ShmSample, ShmSendError, ShmSender,
 };
 use crate::executor::{Outlet, OutletCounters, OutletCounts, OutletError};
+use crate::model::bounds::{MAX_QUEUE_DEPTH, MAX_SPIN_US};
 use crate::stop_signal::StopSignal;
 
 pub const RECEIVE_OP: &str = "shm/receive";
@@ -31,17 +32,29 @@ const RECEIVE_SLICE: Duration = Duration::from_millis(50);
 
 const POLICIES: &[&str] = &["drop-oldest", "block"];
 
+/// The largest message a bridge is told to carry: 4 GiB, far above any frame, low enough that
+/// a segment of `depth` of them stays within the address space.
+const MAX_MESSAGE_LEN_BOUND: i64 = 1 << 32;
+
 fn edge_params(spec: OperatorSpec) -> OperatorSpec {
     spec.param(ParamSpec::required("prefix", ParamType::String, "shared-memory file prefix of the run"))
         .param(ParamSpec::required("instance", ParamType::String, "instance id of the run"))
         .param(ParamSpec::required("process", ParamType::String, "this process group"))
         .param(ParamSpec::required("edge", ParamType::String, "edge name, `FROM.OUTPUT-TO.INPUT`"))
-        .param(ParamSpec::required("depth", ParamType::Int { min: Some(1), max: None }, "queue depth"))
+        .param(ParamSpec::required(
+            "depth",
+            ParamType::Int { min: Some(1), max: Some(MAX_QUEUE_DEPTH as i64) },
+            "queue depth",
+        ))
         .param(ParamSpec::required("policy", ParamType::Choice(POLICIES), "queue policy"))
-        .param(ParamSpec::required("max_message_len", ParamType::Int { min: Some(64), max: None }, "bytes"))
+        .param(ParamSpec::required(
+            "max_message_len",
+            ParamType::Int { min: Some(64), max: Some(MAX_MESSAGE_LEN_BOUND) },
+            "bytes",
+        ))
         .param(ParamSpec::with_default(
             "spin_us",
-            ParamType::Int { min: Some(0), max: Some(1_000_000) },
+            ParamType::Int { min: Some(0), max: Some(MAX_SPIN_US as i64) },
             0,
             "microseconds the receiver polls before it sleeps",
         ))

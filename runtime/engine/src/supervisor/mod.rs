@@ -116,9 +116,10 @@ impl Supervisor {
         self
     }
 
-    /// How long children may take to end after SIGTERM before they get SIGKILL.
+    /// How long children may take to end after SIGTERM before they get SIGKILL (at most
+    /// [`crate::executor::MAX_GRACE_PERIOD`]).
     pub fn grace_period(mut self, grace_period: Duration) -> Supervisor {
-        self.grace_period = grace_period;
+        self.grace_period = grace_period.min(crate::executor::MAX_GRACE_PERIOD);
         self
     }
 

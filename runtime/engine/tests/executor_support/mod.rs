@@ -161,11 +161,19 @@ impl Operator for PassThrough {
             .input(PortSpec::new("in", PortType::Any, "anything"))
             .output(PortSpec::new("out", PortType::SameAs("in"), "the same"))
             .param(ParamSpec::with_default("fail_on", ParamType::Int { min: None, max: None }, -1i64, "seq"))
-            .param(ParamSpec::with_default("mode", ParamType::Choice(&["error", "panic"]), "error", "how"))
+            .param(ParamSpec::with_default(
+                "mode",
+                ParamType::Choice(&["error", "panic", "panic-in-new"]),
+                "error",
+                "how it fails: an error or a panic on `fail_on`, or a panic in its constructor",
+            ))
             .param(ParamSpec::with_default("probe", ParamType::String, "", "probe name"))
     }
 
     fn new(params: &Params, ctx: &InitContext) -> Result<Self, OperatorError> {
+        if params.str("mode")? == "panic-in-new" {
+            panic!("test/pass was told to panic while it was built");
+        }
         Ok(PassThrough {
             fail_on: params.i64("fail_on")?,
             panic: params.str("mode")? == "panic",
