@@ -158,8 +158,7 @@ impl Operator for Replay {
             }
         };
 
-        let fps = params.f64("fps")?;
-        let period = (fps > 0.0).then(|| Duration::from_secs_f64(1.0 / fps));
+        let period = params.rate_period("fps")?;
         Ok(Replay {
             sequence,
             intrinsics,

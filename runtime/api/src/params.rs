@@ -1,5 +1,6 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::time::Duration;
 
 use serde::Serialize;
 
@@ -183,6 +184,22 @@ impl Params {
         v.as_f64().ok_or_else(|| Params::wrong(name, "a number", v))
     }
 
+    /// The period of a rate in hertz (`fps`, `publish_hz`): `None` for 0 (not paced), an error
+    /// for a rate so low that its period does not fit a `Duration` (1e-300 frames per second).
+    pub fn rate_period(&self, name: &str) -> Result<Option<Duration>, ParamError> {
+        let hz = self.f64(name)?;
+        if hz == 0.0 {
+            return Ok(None);
+        }
+        let invalid = |reason: String| ParamError::Invalid { name: name.to_string(), reason };
+        if !(hz.is_finite() && hz > 0.0) {
+            return Err(invalid(format!("{hz} is not a rate (a finite number >= 0)")));
+        }
+        Duration::try_from_secs_f64(1.0 / hz).map(Some).map_err(|_| {
+            invalid(format!("{} Hz is too slow: its period does not fit in a duration", ParamValue::Float(hz)))
+        })
+    }
+
     pub fn str(&self, name: &str) -> Result<&str, ParamError> {
         match self.require(name)? {
             ParamValue::String(v) => Ok(v),
@@ -291,6 +308,10 @@ mod tests {
         assert!(matches!(params.f64_list("fps"), Err(ParamError::WrongType { .. })));
         assert_eq!(params.get("joints").unwrap().to_string(), "[0, -1.57, 1.57, -1.57, -1.57, 0]");
         assert_eq!(ParamValue::Float(1e300).to_string(), "1e300");
+        let rates = Params::new().with("fps", 0.0).with("hz", 4i64).with("slow", 1e-300);
+        assert_eq!(rates.rate_period("fps"), Ok(None));
+        assert_eq!(rates.rate_period("hz"), Ok(Some(Duration::from_millis(250))));
+        assert!(matches!(rates.rate_period("slow"), Err(ParamError::Invalid { .. })));
         assert_eq!(ParamValue::Float(-2.5e-300).to_string(), "-2.5e-300");
         assert_eq!(ParamValue::Float(0.0001).to_string(), "0.0001");
     }

@@ -43,7 +43,7 @@ impl Operator for SimCamera {
         .param(ParamSpec::required("scene", ParamType::Path, "scene YAML (see graphs/scenes/cell.yaml)"))
         .param(ParamSpec::with_default(
             "frames",
-            ParamType::Int { min: Some(0), max: None },
+            ParamType::Int { min: Some(0), max: Some(1_000_000) },
             0i64,
             "frames to render; 0 = the scene's camera.frames",
         ))
@@ -74,14 +74,8 @@ impl Operator for SimCamera {
         if matches!(params.bool("noise"), Ok(false)) {
             scene.noise = scene.noise.clean();
         }
-        let fps = params.f64("fps").unwrap_or(0.0);
-        Ok(SimCamera {
-            poses: scene.trajectory(),
-            scene,
-            next: 0,
-            period: (fps > 0.0).then(|| Duration::from_secs_f64(1.0 / fps)),
-            started: None,
-        })
+        let period = params.rate_period("fps")?;
+        Ok(SimCamera { poses: scene.trajectory(), scene, next: 0, period, started: None })
     }
 
     fn poll_source(&mut self, out: &mut Outputs<'_>) -> Result<SourceState, OperatorError> {

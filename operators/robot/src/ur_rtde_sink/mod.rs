@@ -58,7 +58,7 @@ fn millis(params: &Params, name: &str) -> Result<Duration, ParamError> {
 
 impl Operator for UrRtdeSink {
     fn spec() -> OperatorSpec {
-        let positive = ParamType::Float { min: Some(1e-6), max: None };
+        let positive = |max| ParamType::Float { min: Some(1e-6), max: Some(max) };
         OperatorSpec::new(
             "robot/ur-rtde",
             OperatorKind::Source,
@@ -88,20 +88,20 @@ impl Operator for UrRtdeSink {
             0.0,
             "control rate (Hz); 0 = the controller's (500 e-Series, 125 CB3)",
         ))
-        .param(ParamSpec::with_default("max_tcp_speed", positive.clone(), 0.25, "TCP speed limit (m/s)"))
-        .param(ParamSpec::with_default("max_tcp_acceleration", positive.clone(), 1.2, "TCP acceleration limit (m/s²)"))
-        .param(ParamSpec::with_default("max_angular_speed", positive.clone(), 1.0, "tool rotation limit (rad/s)"))
-        .param(ParamSpec::with_default("watchdog_hz", positive.clone(), 10.0, "RTDE watchdog minimum update rate (Hz)"))
-        .param(ParamSpec::with_default("publish_hz", positive, 50.0, "RobotState messages per second"))
+        .param(ParamSpec::with_default("max_tcp_speed", positive(3.0), 0.25, "TCP speed limit (m/s)"))
+        .param(ParamSpec::with_default("max_tcp_acceleration", positive(20.0), 1.2, "TCP acceleration limit (m/s²)"))
+        .param(ParamSpec::with_default("max_angular_speed", positive(6.3), 1.0, "tool rotation limit (rad/s)"))
+        .param(ParamSpec::with_default("watchdog_hz", positive(1000.0), 10.0, "RTDE watchdog minimum update rate (Hz)"))
+        .param(ParamSpec::with_default("publish_hz", positive(1000.0), 50.0, "RobotState messages per second"))
         .param(ParamSpec::with_default(
             "state_timeout_ms",
-            ParamType::Int { min: Some(1), max: None },
+            ParamType::Int { min: Some(1), max: Some(10_000) },
             50i64,
             "no state for this long: stalled data, the arm is held",
         ))
         .param(ParamSpec::with_default(
             "reconnect_max_ms",
-            ParamType::Int { min: Some(10), max: None },
+            ParamType::Int { min: Some(10), max: Some(600_000) },
             2000i64,
             "longest back-off between reconnection attempts (starts at 100 ms, doubles)",
         ))
