@@ -23,6 +23,9 @@ pub struct RecordingEmitter {
     pub sent_loaned: usize,
     pub logs: Vec<(LogLevel, String)>,
     pub progress: Vec<(u64, Option<u64>)>,
+    /// (stage, done, total) of every [`Outputs::stage_progress`] call; the counts are also
+    /// recorded in `progress`, as an engine without stages would see them.
+    pub stages: Vec<(String, u64, Option<u64>)>,
     pub slept: Duration,
     /// What `stop_requested` answers, and whether `sleep` reports an interruption.
     pub stop: bool,
@@ -59,6 +62,10 @@ impl Emitter for RecordingEmitter {
     }
     fn progress(&mut self, done: u64, total: Option<u64>) {
         self.progress.push((done, total));
+    }
+    fn stage_progress(&mut self, stage: &str, done: u64, total: Option<u64>) {
+        self.stages.push((stage.to_string(), done, total));
+        self.progress(done, total);
     }
     fn stop_requested(&self) -> bool {
         self.stop

@@ -21,6 +21,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
+use cellflow_api::LogLevel;
 use cellflow_engine::executor::{Event, Executor, GraphSnapshot, MAX_GRACE_PERIOD, Outcome, RunReport};
 use cellflow_engine::overrides::Override;
 
@@ -40,6 +41,10 @@ pub struct RunArgs {
     /// `text`: for people (live view on a terminal); `json`: one JSON object per line on stdout.
     #[arg(long, value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
+    /// The least severe operator logs shown: `debug` adds the details operators keep out of
+    /// `info`.
+    #[arg(long, value_enum, default_value_t = LogLevelArg::Info)]
+    log_level: LogLevelArg,
     /// How long queues may drain after Ctrl-C or SIGTERM before they are abandoned (`2s`, `500ms`).
     #[arg(long, default_value = "2s", value_parser = parse_grace_period)]
     grace_period: Duration,
@@ -49,6 +54,35 @@ pub struct RunArgs {
 pub enum LogFormat {
     Text,
     Json,
+}
+
+/// `--log-level`, as the command line spells it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogLevelArg {
+    Debug,
+    Info,
+    Warn,
+    Error,
+}
+
+impl LogLevelArg {
+    pub fn level(self) -> LogLevel {
+        match self {
+            LogLevelArg::Debug => LogLevel::Debug,
+            LogLevelArg::Info => LogLevel::Info,
+            LogLevelArg::Warn => LogLevel::Warn,
+            LogLevelArg::Error => LogLevel::Error,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LogLevelArg::Debug => "debug",
+            LogLevelArg::Info => "info",
+            LogLevelArg::Warn => "warn",
+            LogLevelArg::Error => "error",
+        }
+    }
 }
 
 /// What watches a running graph: the text view or the JSON log.
@@ -75,7 +109,9 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     // `process:` groups: this process becomes their supervisor.
     if graph.is_multi_process() {
         let domain = cellflow_engine::shm::ShmDomain::default();
-        return crate::supervise::run_supervised(&args.file, &args.overrides, &graph, args.grace_period, json, domain);
+        let options =
+            crate::supervise::SupervisedRun { grace_period: args.grace_period, json, log_level: args.log_level };
+        return crate::supervise::run_supervised(&args.file, &args.overrides, &graph, options, domain);
     }
 
     let (event_tx, event_rx) = crossbeam_channel::unbounded::<Event>();
@@ -121,9 +157,9 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         .context("cannot start the thread that waits for the graph")?;
 
     let mut observer: Box<dyn RunObserver> = if json {
-        Box::new(json_log::JsonLog::new())
+        Box::new(json_log::JsonLog::new(args.log_level.level()))
     } else {
-        Box::new(status_view::StatusView::new(&stats.snapshot(), io::stderr().is_terminal()))
+        Box::new(status_view::StatusView::new(&stats.snapshot(), io::stderr().is_terminal(), args.log_level.level()))
     };
     loop {
         crossbeam_channel::select! {

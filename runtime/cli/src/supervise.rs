@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::Context;
-use cellflow_engine::executor::{Event, StopHandle};
+use cellflow_engine::executor::{Event, MAX_GRACE_PERIOD, StopHandle};
 use cellflow_engine::group_process::{EXIT_START_FAILED, GroupProcess};
 use cellflow_engine::model::Graph;
 use cellflow_engine::overrides::Override;
@@ -28,6 +28,7 @@ use cellflow_engine::shm::{InstanceId, ShmDomain};
 use cellflow_engine::supervisor::{ProcessSpec, ProcessState, ProcessStatus, Supervisor};
 
 use crate::check::{DiagnosticFormat, load, write_failure};
+use crate::run::LogLevelArg;
 use crate::run::crossing_report::{self, GroupReport};
 use crate::run::summary;
 
@@ -54,6 +55,9 @@ pub struct GroupArgs {
     /// The supervisor's grace period in milliseconds: this process drains for half of it.
     #[arg(long)]
     grace_period_ms: Option<u64>,
+    /// The least severe operator logs this process prints.
+    #[arg(long, value_enum, default_value_t = LogLevelArg::Info)]
+    log_level: LogLevelArg,
     /// The run's report folder: this process leaves its crossing-edge counters there when it ends.
     #[arg(long)]
     report_dir: Option<PathBuf>,
@@ -89,8 +93,18 @@ pub fn supervise_main(args: SuperviseArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let domain = ShmDomain::new(&args.shm_prefix)?;
-    let grace = Duration::from_millis(args.grace_period_ms);
-    run_supervised(&args.file, &args.overrides, &graph, grace, args.json, domain)
+    let grace_period = Duration::from_millis(args.grace_period_ms).min(MAX_GRACE_PERIOD);
+    let options = SupervisedRun { grace_period, json: args.json, log_level: LogLevelArg::Info };
+    run_supervised(&args.file, &args.overrides, &graph, options, domain)
+}
+
+/// How `cellflow run` wants a supervised graph run.
+pub struct SupervisedRun {
+    pub grace_period: Duration,
+    /// One JSON object per line on stdout instead of text on stderr.
+    pub json: bool,
+    /// Passed on to every group process.
+    pub log_level: LogLevelArg,
 }
 
 /// Supervises the groups of `graph` until they all end for good, or Ctrl-C / SIGTERM.
@@ -98,10 +112,10 @@ pub fn run_supervised(
     file: &Path,
     overrides: &[Override],
     graph: &Graph,
-    grace_period: Duration,
-    json: bool,
+    options: SupervisedRun,
     domain: ShmDomain,
 ) -> anyhow::Result<ExitCode> {
+    let SupervisedRun { grace_period, json, log_level } = options;
     let instance = InstanceId::generate(&graph.name);
     let exe = std::env::current_exe().context("cannot find this binary to start the group processes")?;
     let partition = Partition::of(graph);
@@ -122,6 +136,7 @@ pub fn run_supervised(
                     .arg(&file)
                     .args(["--process", &name, "--prefix", &prefix, "--instance", instance.as_str()])
                     .args(["--grace-period-ms", &grace_ms])
+                    .args(["--log-level", log_level.name()])
                     .arg("--report-dir")
                     .arg(&report_dir)
                     .stdin(Stdio::null());
@@ -253,6 +268,7 @@ pub fn group_main(args: GroupArgs) -> anyhow::Result<ExitCode> {
             }
         });
     }
+    let min_level = args.log_level.level();
     let outcome = group.run(
         |stop| {
             if stopping.load(Ordering::SeqCst) {
@@ -262,9 +278,13 @@ pub fn group_main(args: GroupArgs) -> anyhow::Result<ExitCode> {
                 *slot = Some(stop);
             }
         },
-        |event| match event {
+        move |event| match event {
             Event::NodeError(error) => eprintln!("{error}"),
-            Event::Log { node, text, .. } => println!("{node}: {text}"),
+            Event::Log { node, level, text } if *level >= min_level => {
+                for line in text.lines() {
+                    println!("{node}: {line}");
+                }
+            }
             _ => {}
         },
     )?;

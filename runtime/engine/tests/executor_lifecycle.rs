@@ -179,3 +179,38 @@ fn a_node_that_cannot_be_built_is_named_and_nothing_starts() {
     assert!(text.contains("operator `test/nothing` is not registered"), "{text}");
     assert!(seen.try_recv().is_err(), "no node ran");
 }
+
+#[test]
+fn stage_progress_reaches_events_and_snapshots_and_logs_carry_no_second_prefix() {
+    let graph = GraphBuilder::new("stages").node("fragments", "test/stages", Params::new()).build();
+    let registry = registry();
+    let events = Arc::new(Mutex::new(Vec::new()));
+    let sink = events.clone();
+    let report = Executor::new(&graph, &registry)
+        .on_event(move |e| sink.lock().unwrap().push(e.clone()))
+        .start()
+        .expect("starts")
+        .wait();
+    let events = events.lock().unwrap();
+    let logs: Vec<&str> = events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Log { node, text, .. } if node == "fragments" => Some(text.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(logs, ["prefixed by the operator", "plain"]);
+    let stages: Vec<(String, u64, Option<u64>)> = events
+        .iter()
+        .filter_map(|e| match e {
+            Event::StageProgress { node, stage, done, total } if node == "fragments" => {
+                Some((stage.clone(), *done, *total))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(stages, (0..=3).map(|d| ("loop closures".to_string(), d, Some(3))).collect::<Vec<_>>());
+    let node = report.node("fragments").expect("reported");
+    assert_eq!(node.stage.as_ref().map(|s| s.to_string()).as_deref(), Some("loop closures 3/3"));
+    assert_eq!(node.progress, None, "a stage is not a source's progress");
+}

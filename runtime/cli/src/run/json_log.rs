@@ -1,10 +1,12 @@
 //! `--log-format json`: one JSON object per line on stdout, for machines. Every event carries
-//! `t`, seconds since the run started; the last line is the `summary`.
+//! `t`, seconds since the run started (`stage-progress` events: `node`, `stage`, `done`,
+//! `total`); the last line is the `summary`, whose nodes carry their last `stage`.
 
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
+use cellflow_api::LogLevel;
 use cellflow_engine::executor::{Event, GraphSnapshot, RunReport, StartError};
 use serde_json::{Value, json};
 
@@ -13,16 +15,23 @@ use crate::check::LoadFailure;
 
 pub struct JsonLog {
     started: Instant,
+    /// Operator logs below this level are left out.
+    min_level: LogLevel,
 }
 
 impl JsonLog {
-    pub fn new() -> JsonLog {
-        JsonLog { started: Instant::now() }
+    pub fn new(min_level: LogLevel) -> JsonLog {
+        JsonLog { started: Instant::now(), min_level }
     }
 }
 
 impl RunObserver for JsonLog {
     fn event(&mut self, event: &Event) {
+        if let Event::Log { level, .. } = event
+            && *level < self.min_level
+        {
+            return;
+        }
         let mut value =
             serde_json::to_value(event).unwrap_or_else(|e| json!({ "event": "unprintable", "error": e.to_string() }));
         if let Value::Object(fields) = &mut value {

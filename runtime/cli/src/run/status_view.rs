@@ -1,11 +1,12 @@
 //! The text face of `cellflow run`: a live line per node on stderr (when it is a terminal) with
-//! messages in and out, rate, drops and the last error, a progress bar for finite sources that
-//! report progress, and event lines (operator logs on stdout, errors and stops on stderr).
+//! the stage a long node is in (`loop closures 12/45`), messages in and out, rate, drops and the
+//! last error, a progress bar for finite sources that report progress, and event lines
+//! (operator logs on stdout, each line once prefixed with its node; errors and stops on stderr).
 
 use std::io::Write;
 
 use cellflow_api::LogLevel;
-use cellflow_engine::executor::{Event, GraphSnapshot, NodeSnapshot, RunReport, StopCause};
+use cellflow_engine::executor::{Event, GraphSnapshot, NodeSnapshot, NodeState, RunReport, StopCause};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::RunObserver;
@@ -15,6 +16,8 @@ pub struct StatusView {
     /// `None` when stderr is not a terminal: then only event lines are written.
     live: Option<LiveBars>,
     previous: GraphSnapshot,
+    /// Operator logs below this level are not shown.
+    min_level: LogLevel,
 }
 
 struct LiveBars {
@@ -25,7 +28,7 @@ struct LiveBars {
 }
 
 impl StatusView {
-    pub fn new(first: &GraphSnapshot, live: bool) -> StatusView {
+    pub fn new(first: &GraphSnapshot, live: bool, min_level: LogLevel) -> StatusView {
         let live = live.then(|| {
             let multi = MultiProgress::with_draw_target(ProgressDrawTarget::stderr_with_hz(5));
             let width = first.nodes.iter().map(|n| n.id.len()).max().unwrap_or(4);
@@ -42,7 +45,7 @@ impl StatusView {
             let with_progress = vec![false; bars.len()];
             LiveBars { multi, bars, with_progress }
         });
-        StatusView { live, previous: first.clone() }
+        StatusView { live, previous: first.clone(), min_level }
     }
 
     /// Writes a line without tearing the live view.
@@ -73,10 +76,14 @@ fn progress_style() -> ProgressStyle {
         .progress_chars("=> ")
 }
 
-/// `running  in 120  out 120  15.0/s  drops 0  err 1 (last: ...)`
+/// `running  loop closures 12/45  in 120  out 120  15.0/s  drops 0  err 1  last: ...`
 fn node_line(node: &NodeSnapshot, rate: f64) -> String {
+    let stage = match (&node.stage, node.state) {
+        (Some(stage), NodeState::Running) => format!("{stage}  "),
+        _ => String::new(),
+    };
     let mut line = format!(
-        "{:<9} in {:>7}  out {:>7}  {:>9.1}/s  drops {:>5}  err {}",
+        "{:<9} {stage}in {:>7}  out {:>7}  {:>9.1}/s  drops {:>5}  err {}",
         node.state.name(),
         node.messages_in,
         node.messages_out,
@@ -90,17 +97,24 @@ fn node_line(node: &NodeSnapshot, rate: f64) -> String {
     line
 }
 
+/// An operator's log text as lines, each prefixed once with its node (and the level, from warnings up).
+fn log_lines(node: &str, level: LogLevel, text: &str) -> String {
+    let tag = match level {
+        LogLevel::Debug | LogLevel::Info => "",
+        LogLevel::Warn => "warning: ",
+        LogLevel::Error => "error: ",
+    };
+    let lines: Vec<String> = text.lines().map(|line| format!("{node}: {tag}{line}")).collect();
+    if lines.is_empty() { format!("{node}: {tag}") } else { lines.join("\n") }
+}
+
 impl RunObserver for StatusView {
     fn event(&mut self, event: &Event) {
         match event {
-            Event::Log { node, level, text } => {
-                let line = match level {
-                    LogLevel::Debug | LogLevel::Info => format!("{node}: {text}"),
-                    LogLevel::Warn => format!("{node}: warning: {text}"),
-                    LogLevel::Error => format!("{node}: error: {text}"),
-                };
-                self.say(true, line);
+            Event::Log { node, level, text } if *level >= self.min_level => {
+                self.say(true, log_lines(node, *level, text))
             }
+            Event::Log { .. } => {}
             Event::NodeError(error) => self.say(false, format!("error: {error}")),
             Event::StopRequested { cause: StopCause::Request } => self
                 .say(false, "stopping: sources end, queues drain (press Ctrl-C again to abandon them now)".to_string()),
@@ -111,7 +125,7 @@ impl RunObserver for StatusView {
                 self.say(false, format!("grace period over: abandoning the queues of {}", unfinished.join(", ")))
             }
             // Shown by the live view and the summary.
-            Event::Progress { .. } | Event::NodeStopped { .. } => {}
+            Event::Progress { .. } | Event::StageProgress { .. } | Event::NodeStopped { .. } => {}
         }
     }
 
@@ -144,5 +158,48 @@ impl RunObserver for StatusView {
             let _ = live.multi.clear();
         }
         eprint!("{}", summary::table(report));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cellflow_api::OperatorKind;
+    use cellflow_engine::executor::StageProgress;
+
+    fn snapshot(state: NodeState, stage: Option<StageProgress>) -> NodeSnapshot {
+        NodeSnapshot {
+            id: "fragments".into(),
+            op: "recon/fragments".into(),
+            kind: OperatorKind::Transform,
+            state,
+            messages_in: 100,
+            messages_out: 0,
+            inputs: Vec::new(),
+            outlets: Vec::new(),
+            errors: 0,
+            last_error: None,
+            progress: None,
+            stage,
+            wall_s: 1.0,
+            busy_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_running_node_shows_its_stage_and_an_ended_one_does_not() {
+        let stage = StageProgress { stage: "loop closures".into(), done: 12, total: Some(45) };
+        let line = node_line(&snapshot(NodeState::Running, Some(stage.clone())), 0.0);
+        assert!(line.starts_with("running   loop closures 12/45  in     100"), "{line}");
+        let line = node_line(&snapshot(NodeState::Finished, Some(stage)), 0.0);
+        assert!(line.starts_with("finished  in     100"), "{line}");
+        let unknown = StageProgress { stage: "integration".into(), done: 7, total: None };
+        assert!(node_line(&snapshot(NodeState::Running, Some(unknown)), 0.0).contains("integration 7  in"));
+    }
+
+    #[test]
+    fn every_log_line_carries_its_node_once() {
+        assert_eq!(log_lines("tsdf", LogLevel::Info, "1 mesh\n2 files"), "tsdf: 1 mesh\ntsdf: 2 files");
+        assert_eq!(log_lines("arm", LogLevel::Warn, "stale"), "arm: warning: stale");
     }
 }

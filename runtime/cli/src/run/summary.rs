@@ -53,6 +53,12 @@ pub fn table(report: &RunReport) -> String {
             let _ = writeln!(text, "  last error of `{}`: {error}", node.id);
         }
     }
+    // A stage left half done says where a stopped or failed node was; finished stages say nothing.
+    for node in &report.nodes {
+        if let Some(stage) = node.stage.as_ref().filter(|s| s.total != Some(s.done)) {
+            let _ = writeln!(text, "  `{}` ended {} in stage {stage}", node.id, node.state.name());
+        }
+    }
     if !report.unresponsive.is_empty() {
         let _ =
             writeln!(text, "  still inside an operator call when the run ended: {}", report.unresponsive.join(", "));
@@ -105,6 +111,38 @@ pub fn crossing_table(edges: &[CrossingEdge]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cellflow_api::OperatorKind;
+    use cellflow_engine::executor::{NodeSnapshot, NodeState, StageProgress};
+
+    #[test]
+    fn a_node_that_ended_inside_a_stage_says_where() {
+        let node = |id: &str, state, done| NodeSnapshot {
+            id: id.into(),
+            op: "recon/fragments".into(),
+            kind: OperatorKind::Transform,
+            state,
+            messages_in: 10,
+            messages_out: 0,
+            inputs: Vec::new(),
+            outlets: Vec::new(),
+            errors: 0,
+            last_error: None,
+            progress: None,
+            stage: Some(StageProgress { stage: "loop closures".into(), done, total: Some(45) }),
+            wall_s: 1.0,
+            busy_s: 1.0,
+        };
+        let report = RunReport {
+            graph: "g".into(),
+            outcome: Outcome::Stopped,
+            wall_s: 1.0,
+            nodes: vec![node("a", NodeState::Stopped, 12), node("b", NodeState::Finished, 45)],
+            unresponsive: Vec::new(),
+        };
+        let text = table(&report);
+        assert!(text.contains("  `a` ended stopped in stage loop closures 12/45\n"), "{text}");
+        assert!(!text.contains("`b` ended"), "{text}");
+    }
 
     #[test]
     fn the_crossing_table_has_a_row_per_edge_and_flags_edges_without_a_report() {

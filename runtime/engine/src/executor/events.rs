@@ -27,6 +27,8 @@ pub enum Event {
     },
     /// A finite source reported how far it is.
     Progress { node: String, done: u64, total: Option<u64> },
+    /// A long stage inside a node reported how far it is (`loop closures`, 12 of 45).
+    StageProgress { node: String, stage: String, done: u64, total: Option<u64> },
     /// A node has ended; its outputs are closed.
     NodeStopped { node: String, end: NodeEnd },
     /// A stop was requested (signal, caller, or a `stop-graph` error).

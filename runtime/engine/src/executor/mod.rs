@@ -43,6 +43,7 @@ pub use events::{ErrorAction, Event, EventSink, MessageSummary, NodeEnd, NodeErr
 pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError};
 pub use stats::{
     GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, OutletSnapshot, Progress,
+    StageProgress,
 };
 
 use crate::model::{Graph, InputSource};

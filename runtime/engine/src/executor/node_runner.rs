@@ -379,13 +379,24 @@ impl Emitter for NodeEmitter {
         self.settle(delivery)
     }
 
+    /// The observer shows the node id before every line, so a line that starts with it
+    /// already (`fragments: ...` from node `fragments`) loses that copy.
     fn log(&mut self, level: LogLevel, text: String) {
+        let text = match text.strip_prefix(self.node.as_str()).and_then(|rest| rest.strip_prefix(": ")) {
+            Some(rest) => rest.to_string(),
+            None => text,
+        };
         self.control.emit(&Event::Log { node: self.node.clone(), level, text });
     }
 
     fn progress(&mut self, done: u64, total: Option<u64>) {
         self.stats.record_progress(done, total);
         self.control.emit(&Event::Progress { node: self.node.clone(), done, total });
+    }
+
+    fn stage_progress(&mut self, stage: &str, done: u64, total: Option<u64>) {
+        self.stats.record_stage(stage, done, total);
+        self.control.emit(&Event::StageProgress { node: self.node.clone(), stage: stage.to_string(), done, total });
     }
 
     fn stop_requested(&self) -> bool {

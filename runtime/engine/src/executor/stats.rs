@@ -51,6 +51,8 @@ pub struct NodeStats {
     last_error: Mutex<Option<String>>,
     progress_done: AtomicU64,
     progress_total: AtomicU64,
+    /// The latest [`Outputs::stage_progress`](cellflow_api::Outputs::stage_progress) report.
+    stage: Mutex<Option<StageProgress>>,
     state: AtomicU8,
     /// Nanoseconds since the graph started; `u64::MAX` while unset.
     started_ns: AtomicU64,
@@ -90,6 +92,7 @@ impl NodeStats {
             last_error: Mutex::new(None),
             progress_done: AtomicU64::new(UNSET),
             progress_total: AtomicU64::new(UNSET),
+            stage: Mutex::new(None),
             state: AtomicU8::new(NodeState::Starting as u8),
             started_ns: AtomicU64::new(UNSET),
             ended_ns: AtomicU64::new(UNSET),
@@ -120,6 +123,18 @@ impl NodeStats {
     pub(crate) fn record_progress(&self, done: u64, total: Option<u64>) {
         self.progress_done.store(done, Ordering::Relaxed);
         self.progress_total.store(total.unwrap_or(UNSET), Ordering::Relaxed);
+    }
+
+    pub(crate) fn record_stage(&self, stage: &str, done: u64, total: Option<u64>) {
+        let mut slot = self.stage.lock().unwrap_or_else(|p| p.into_inner());
+        match slot.as_mut() {
+            // The same stage again: no new allocation for its name.
+            Some(current) if current.stage == stage => {
+                current.done = done;
+                current.total = total;
+            }
+            _ => *slot = Some(StageProgress { stage: stage.to_string(), done, total }),
+        }
     }
 
     pub(crate) fn mark_running(&self, since_graph_start: Duration) {
@@ -174,6 +189,7 @@ impl NodeStats {
             errors: self.errors.load(Ordering::Relaxed),
             last_error: self.last_error(),
             progress: (done != UNSET).then(|| Progress { done, total: (total != UNSET).then_some(total) }),
+            stage: self.stage.lock().unwrap_or_else(|p| p.into_inner()).clone(),
             wall_s: wall.as_secs_f64(),
             busy_s: self.busy_ns.load(Ordering::Relaxed) as f64 * 1e-9,
         }
@@ -278,6 +294,9 @@ pub struct NodeSnapshot {
     pub errors: u64,
     pub last_error: Option<String>,
     pub progress: Option<Progress>,
+    /// The last stage the node reported being in, with its progress.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage: Option<StageProgress>,
     /// From the node's start to its end (or to now, while it runs).
     pub wall_s: f64,
     /// Time spent inside the operator's hooks (a paced source's sleeps included).
@@ -326,6 +345,24 @@ pub struct OutletSnapshot {
 pub struct Progress {
     pub done: u64,
     pub total: Option<u64>,
+}
+
+/// Where a long stage inside a node is: `loop closures`, 12 of 45.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct StageProgress {
+    pub stage: String,
+    pub done: u64,
+    pub total: Option<u64>,
+}
+
+impl std::fmt::Display for StageProgress {
+    /// `loop closures 12/45`, or `integration 120` when the total is unknown.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.total {
+            Some(total) => write!(f, "{} {}/{total}", self.stage, self.done),
+            None => write!(f, "{} {}", self.stage, self.done),
+        }
+    }
 }
 
 fn serialize_secs<S: serde::Serializer>(d: &Duration, s: S) -> Result<S::Ok, S::Error> {

@@ -251,9 +251,38 @@ impl Operator for Collect {
     }
 }
 
+/// `test/stages`: a source that logs a line with its own node id in front, a plain line, then
+/// reports the stage `loop closures` from 0 to 3 of 3, and ends.
+pub struct Stages {
+    node: String,
+}
+
+impl Operator for Stages {
+    fn spec() -> OperatorSpec {
+        OperatorSpec::new("test/stages", OperatorKind::Source, "reports a stage").output(PortSpec::new(
+            "out",
+            PortType::Named("cellflow/Image"),
+            "nothing",
+        ))
+    }
+
+    fn new(_: &Params, ctx: &InitContext) -> Result<Self, OperatorError> {
+        Ok(Stages { node: ctx.node_id.clone() })
+    }
+
+    fn poll_source(&mut self, out: &mut Outputs<'_>) -> Result<SourceState, OperatorError> {
+        out.log(cellflow_api::LogLevel::Info, format!("{}: prefixed by the operator", self.node));
+        out.log(cellflow_api::LogLevel::Info, "plain");
+        for done in 0..=3 {
+            out.stage_progress("loop closures", done, Some(3));
+        }
+        Ok(SourceState::Done)
+    }
+}
+
 pub fn registry() -> Registry {
     let mut registry = Registry::new();
-    registry.register::<CountSource>().register::<PassThrough>().register::<Collect>();
+    registry.register::<CountSource>().register::<PassThrough>().register::<Collect>().register::<Stages>();
     registry
 }
 
