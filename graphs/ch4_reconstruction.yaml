@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/graph.schema.json
 # Chapter 4 reconstruction (§4.2.1–4.2.2): an RGB-D sequence in the TUM layout → camera poses
 # estimated by the fragment pipeline (RGB-D odometry, keyframe loop closures, multiway pose
 # graph per fragment, then fragment-to-fragment registration) → semantic TSDF (eqs. 4.4–4.9, labels from the sequence's labels/ folder when present)

@@ -1,4 +1,5 @@
-# Chapter 5 back end on one machine (issue 5): replay an affordance-labelled cloud of a hammer
+# yaml-language-server: $schema=../docs/graph.schema.json
+# Chapter 5 back end on one machine: replay an affordance-labelled cloud of a hammer
 # held by a UR5 and a nail on a table → key geometric elements → pre-contact pose → hammering
 # trajectory (approach, Algorithm 1, retreat) → safety gate (IK, limits, collision with the
 # table and a post) → RTDE sink streaming it to the UR controller simulator on 127.0.0.1, which

@@ -1,4 +1,5 @@
-# The bundled sample in three OS processes (DESIGN.md §6, issue 3): the camera, the printer and
+# yaml-language-server: $schema=../docs/graph.schema.json
+# The bundled sample in three OS processes: the camera, the printer and
 # the writer each run in a process of their own, started and watched by the supervisor; the two
 # edges between them go through shared memory (iceoryx2). A crash of the printer process
 # restarts it (on-failure) while the camera and the writer keep running.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/graph.schema.json
 # The bundled sample: replay the tiny synthetic TUM RGB-D sequence in graphs/data/tum_tiny
 # (10 frames, 160x120, with labels and ground truth), print a line per frame, and write the
 # frames back out as PNGs plus a TUM trajectory under <repo>/out/sample_replay/.

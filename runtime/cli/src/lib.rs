@@ -3,6 +3,13 @@
 
 use cellflow_api::Registry;
 
+/// The JSON Schema of graph files for `registry`'s operators, as `cellflow schema` prints it and
+/// `docs/graph.schema.json` holds it: pretty-printed, without a final newline.
+pub fn graph_schema_text(registry: &Registry) -> String {
+    let schema = cellflow_engine::schema::graph_schema(registry);
+    serde_json::to_string_pretty(&schema).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+}
+
 /// Every operator this build ships, by family crate.
 pub fn builtin_registry() -> Registry {
     let mut registry = Registry::new();

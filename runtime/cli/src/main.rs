@@ -7,6 +7,7 @@ mod check;
 mod graph;
 mod ops;
 mod run;
+mod schema;
 mod supervise;
 
 use std::process::ExitCode;
@@ -28,6 +29,8 @@ enum Command {
     Check(check::CheckArgs),
     /// Draw a graph file as Mermaid or Graphviz dot.
     Graph(graph::GraphArgs),
+    /// Print the JSON Schema of graph files (operators, ports, parameters), for editors.
+    Schema(schema::SchemaArgs),
     /// Run a graph file.
     Run(run::RunArgs),
     /// Measure message-passing latency and throughput.
@@ -49,6 +52,7 @@ fn main() -> ExitCode {
         Command::Ops(args) => ops::main(args),
         Command::Check(args) => check::main(args),
         Command::Graph(args) => graph::main(args),
+        Command::Schema(args) => schema::main(args),
         Command::Run(args) => run::main(args),
         Command::Bench(args) => bench::main(args),
         Command::BenchShmSender(args) => bench_shm::sender_main(args),

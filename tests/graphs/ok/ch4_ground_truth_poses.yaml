@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../../docs/graph.schema.json
 # graphs/ch4_reconstruction.yaml with the ground-truth poses instead of estimated ones: no
 # fragments node, the TSDF integrates camera.rgbd with the pose the sequence's groundtruth.txt
 # gives each frame (frames without one are skipped with a warning). The reference map that

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../../docs/graph.schema.json
 # The sample pipeline: replay an RGB-D sequence, print a line per frame, write the frames.
 graph: replay-print-write
 description: "camera/replay -> debug/print -> io/write-files"

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../../docs/graph.schema.json
 # Timers are their own nodes in drawings; two inputs on the same period share one.
 graph: timers
 nodes:
