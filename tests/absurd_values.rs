@@ -80,9 +80,49 @@ impl Operator for TickSink {
     }
 }
 
+/// An operator with one required parameter of each list type, so that the sweep's handling of
+/// lists is exercised whichever built-in operators use them.
+struct Lists;
+
+impl Operator for Lists {
+    fn spec() -> OperatorSpec {
+        OperatorSpec::new("sweep/lists", OperatorKind::Sink, "list parameters (absurd-value sweep)")
+            .input(PortSpec::new("in", PortType::Any, "anything"))
+            .param(ParamSpec::required(
+                "joints",
+                ParamType::FloatList { len: ListLen::exactly(6), min: Some(-6.3), max: Some(6.3) },
+                "rad",
+            ))
+            .param(ParamSpec::required(
+                "box",
+                ParamType::FloatList { len: ListLen::between(2, 4), min: Some(0.5), max: None },
+                "m",
+            ))
+            .param(ParamSpec::required(
+                "capsules",
+                ParamType::FloatRows { columns: 7, rows: ListLen { min: 1, max: None }, min: None, max: None },
+                "m",
+            ))
+            .param(ParamSpec::required("tcp", ParamType::Pose(PoseConvention::XyzQuaternion), "m"))
+            .param(ParamSpec::required("tool", ParamType::Pose(PoseConvention::XyzRotationVector), "m"))
+            .param(ParamSpec::required("classes", ParamType::StringList { len: ListLen::between(1, 3) }, "names"))
+    }
+    fn new(params: &Params, _: &InitContext) -> Result<Lists, OperatorError> {
+        // Read every value the way an operator would, so a checked value that a getter refuses
+        // shows up as an error here.
+        params.f64_array::<6>("joints")?;
+        params.f64_list("box")?;
+        params.f64_rows("capsules")?;
+        params.f64_array::<7>("tcp")?;
+        params.f64_array::<6>("tool")?;
+        params.str_list("classes")?;
+        Ok(Lists)
+    }
+}
+
 fn registry() -> Registry {
     let mut registry = cellflow_cli::builtin_registry();
-    registry.register::<AnySource>().register::<TickSink>();
+    registry.register::<AnySource>().register::<TickSink>().register::<Lists>();
     registry
 }
 
@@ -182,7 +222,7 @@ fn harmless(op: &OperatorSpec, param: &ParamSpec, setting: &Setting) -> Option<P
         ParamType::FloatList { len, min, max } => ParamValue::from(vec![clamp(0.0, *min, *max); list_len(*len)]),
         ParamType::StringList { len } => ParamValue::List(vec![ParamValue::from("sweep"); list_len(*len)]),
         ParamType::FloatRows { columns, rows, min, max } => {
-            ParamValue::from(vec![vec![clamp(0.0, *min, *max); *columns]; rows.min])
+            ParamValue::from(vec![vec![clamp(0.0, *min, *max); *columns]; list_len(*rows)])
         }
         ParamType::Pose(PoseConvention::XyzQuaternion) => ParamValue::from([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
         ParamType::Pose(PoseConvention::XyzRotationVector) => ParamValue::from([0.0; 6]),
@@ -231,13 +271,19 @@ fn cases(ty: &ParamType) -> Vec<String> {
     let repeat = |n: usize, v: &str| vec![v; n].join(", ");
     numbers
         .iter()
-        .map(|v| match ty {
-            ParamType::FloatList { len, .. } => format!("[{}]", repeat(list_len(*len), v)),
-            ParamType::Pose(convention) => format!("[{}]", repeat(convention.len(), v)),
-            ParamType::FloatRows { columns, rows, .. } => {
-                format!("[{}]", vec![format!("[{}]", repeat(*columns, v)); list_len(*rows)].join(", "))
+        .flat_map(|v| match ty {
+            ParamType::FloatList { len, .. } => vec![format!("[{}]", repeat(list_len(*len), v))],
+            // The position with a unit rotation, then the rotation itself.
+            ParamType::Pose(PoseConvention::XyzQuaternion) => {
+                vec![format!("[{}, 0, 0, 0, 1]", repeat(3, v)), format!("[0, 0, 0, {}]", repeat(4, v))]
             }
-            _ => v.clone(),
+            ParamType::Pose(PoseConvention::XyzRotationVector) => {
+                vec![format!("[{}, 0, 0, 0]", repeat(3, v)), format!("[0, 0, 0, {}]", repeat(3, v))]
+            }
+            ParamType::FloatRows { columns, rows, .. } => {
+                vec![format!("[{}]", vec![format!("[{}]", repeat(*columns, v)); list_len(*rows)].join(", "))]
+            }
+            _ => vec![v.clone()],
         })
         .collect()
 }
@@ -280,7 +326,7 @@ fn absurd_parameter_values_never_panic_the_checker_or_a_constructor() {
     let mut failures = Vec::new();
     let (mut checked, mut passed, mut built) = (0usize, 0usize, 0usize);
     let mut untried = Vec::new();
-    for entry in registry.iter().filter(|e| !e.spec.name.starts_with("sweep/")) {
+    for entry in registry.iter() {
         let op = &entry.spec;
         let base: Vec<(&str, String)> =
             op.params.iter().filter_map(|p| harmless(op, p, &setting).map(|v| (p.name, yaml(&v)))).collect();
