@@ -220,16 +220,14 @@ impl ParamType {
     /// (a list of the right element kinds for the list types).
     pub fn check_range(&self, value: &ParamValue) -> Result<(), String> {
         match (self, value) {
-            (ParamType::Int { min, max }, ParamValue::Int(v)) => {
-                if min.is_some_and(|m| *v < m) || max.is_some_and(|m| *v > m) {
-                    return Err(format!("{v} is outside {}", range_text(min.map(|x| x as f64), max.map(|x| x as f64))));
-                }
+            (ParamType::Int { min, max }, ParamValue::Int(v))
+                if min.is_some_and(|m| *v < m) || max.is_some_and(|m| *v > m) =>
+            {
+                return Err(format!("{v} is outside {}", range_text(min.map(|x| x as f64), max.map(|x| x as f64))));
             }
             (ParamType::Float { min, max }, v) => check_number(v, *min, *max)?,
-            (ParamType::Choice(choices), ParamValue::String(s)) => {
-                if !choices.contains(&s.as_str()) {
-                    return Err(format!("`{s}` is not one of {}", choices.join(", ")));
-                }
+            (ParamType::Choice(choices), ParamValue::String(s)) if !choices.contains(&s.as_str()) => {
+                return Err(format!("`{s}` is not one of {}", choices.join(", ")));
             }
             (ParamType::FloatList { len, min, max }, ParamValue::List(items)) => {
                 check_len(*len, items.len(), "numbers")?;

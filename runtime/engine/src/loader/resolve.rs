@@ -268,21 +268,6 @@ fn lexically_normal(path: &Path) -> PathBuf {
     if out.is_empty() { PathBuf::from(".") } else { out.iter().collect() }
 }
 
-#[cfg(test)]
-mod path_tests {
-    use super::*;
-
-    #[test]
-    fn graph_relative_paths_are_folded_lexically() {
-        assert_eq!(resolve_file_path(Path::new("graphs"), "../out/x"), "out/x");
-        assert_eq!(resolve_file_path(Path::new("graphs"), "./data/a"), "graphs/data/a");
-        assert_eq!(resolve_file_path(Path::new("graphs"), ".."), ".");
-        assert_eq!(resolve_file_path(Path::new("."), "../up"), "../up");
-        assert_eq!(resolve_file_path(Path::new("/srv/g"), "../../../d"), "/../d");
-        assert_eq!(resolve_file_path(Path::new("graphs"), "/abs/p"), "/abs/p");
-    }
-}
-
 fn param_problem_text(node: &str, param: &str, problem: ParamProblem) -> (String, String) {
     (format!("parameter `{param}` of node `{node}` {}", problem.what), problem.hint)
 }
@@ -593,4 +578,19 @@ fn build_node(states: &[NodeState], i: usize) -> Option<Node> {
         on_error: state.doc.on_error,
         deploy: state.doc.deploy.clone(),
     })
+}
+
+#[cfg(test)]
+mod path_tests {
+    use super::*;
+
+    #[test]
+    fn graph_relative_paths_are_folded_lexically() {
+        assert_eq!(resolve_file_path(Path::new("graphs"), "../out/x"), "out/x");
+        assert_eq!(resolve_file_path(Path::new("graphs"), "./data/a"), "graphs/data/a");
+        assert_eq!(resolve_file_path(Path::new("graphs"), ".."), ".");
+        assert_eq!(resolve_file_path(Path::new("."), "../up"), "../up");
+        assert_eq!(resolve_file_path(Path::new("/srv/g"), "../../../d"), "/../d");
+        assert_eq!(resolve_file_path(Path::new("graphs"), "/abs/p"), "/abs/p");
+    }
 }
