@@ -352,7 +352,7 @@ impl Supervised {
         self.status.restarts = self.tracker.restarts();
         match decision {
             Decision::RestartAfter(delay) => {
-                self.restart_at = Some(now + delay);
+                self.restart_at = Some(restart_time(now, delay));
                 self.status.state = ProcessState::BackingOff { delay_ms: delay.as_millis() as u64 };
             }
             Decision::Stay(why) => {
@@ -380,7 +380,7 @@ impl Supervised {
                 let reason = ExitReason::Exited { code: 127 };
                 match self.tracker.on_exit(&reason, Duration::ZERO, now) {
                     Decision::RestartAfter(delay) => {
-                        self.restart_at = Some(now + delay);
+                        self.restart_at = Some(restart_time(now, delay));
                         self.status.state = ProcessState::BackingOff { delay_ms: delay.as_millis() as u64 };
                     }
                     Decision::Stay(why) => {
@@ -418,4 +418,11 @@ fn spawn_guarded(mut command: Command) -> std::io::Result<Child> {
 fn signal(child: &Child, signal: libc::c_int) {
     // SAFETY: kill(2) on the pid of a child not yet reaped (so the pid cannot have been reused).
     unsafe { libc::kill(child.id() as libc::pid_t, signal) };
+}
+
+/// When a restart `delay` after `now` is due. A policy from a graph file has its back-off
+/// bounded ([`crate::model::bounds::MAX_BACKOFF`]); one built in code might not, and a delay
+/// beyond what an `Instant` holds waits the longest bounded back-off instead of panicking.
+fn restart_time(now: Instant, delay: Duration) -> Instant {
+    now.checked_add(delay).unwrap_or_else(|| now + crate::model::bounds::MAX_BACKOFF)
 }
