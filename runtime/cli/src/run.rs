@@ -21,7 +21,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
-use cellflow_engine::executor::{Event, Executor, GraphSnapshot, Outcome, RunReport};
+use cellflow_api::LogLevel;
+use cellflow_engine::executor::{Event, Executor, GraphSnapshot, MAX_GRACE_PERIOD, Outcome, RunReport};
 use cellflow_engine::overrides::Override;
 
 use crate::check::{DiagnosticFormat, LoadFailure, load, write_failure};
@@ -40,8 +41,12 @@ pub struct RunArgs {
     /// `text`: for people (live view on a terminal); `json`: one JSON object per line on stdout.
     #[arg(long, value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
+    /// The least severe operator logs shown: `debug` adds the details operators keep out of
+    /// `info`.
+    #[arg(long, value_enum, default_value_t = LogLevelArg::Info)]
+    log_level: LogLevelArg,
     /// How long queues may drain after Ctrl-C or SIGTERM before they are abandoned (`2s`, `500ms`).
-    #[arg(long, default_value = "2s", value_parser = parse_duration)]
+    #[arg(long, default_value = "2s", value_parser = parse_grace_period)]
     grace_period: Duration,
 }
 
@@ -49,6 +54,35 @@ pub struct RunArgs {
 pub enum LogFormat {
     Text,
     Json,
+}
+
+/// `--log-level`, as the command line spells it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogLevelArg {
+    Debug,
+    Info,
+    Warn,
+    Error,
+}
+
+impl LogLevelArg {
+    pub fn level(self) -> LogLevel {
+        match self {
+            LogLevelArg::Debug => LogLevel::Debug,
+            LogLevelArg::Info => LogLevel::Info,
+            LogLevelArg::Warn => LogLevel::Warn,
+            LogLevelArg::Error => LogLevel::Error,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LogLevelArg::Debug => "debug",
+            LogLevelArg::Info => "info",
+            LogLevelArg::Warn => "warn",
+            LogLevelArg::Error => "error",
+        }
+    }
 }
 
 /// What watches a running graph: the text view or the JSON log.
@@ -72,10 +106,12 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::FAILURE);
         }
     };
-    // `process:` groups: this process becomes their supervisor (issue 3, DESIGN.md §6).
+    // `process:` groups: this process becomes their supervisor.
     if graph.is_multi_process() {
         let domain = cellflow_engine::shm::ShmDomain::default();
-        return crate::supervise::run_supervised(&args.file, &args.overrides, &graph, args.grace_period, json, domain);
+        let options =
+            crate::supervise::SupervisedRun { grace_period: args.grace_period, json, log_level: args.log_level };
+        return crate::supervise::run_supervised(&args.file, &args.overrides, &graph, options, domain);
     }
 
     let (event_tx, event_rx) = crossbeam_channel::unbounded::<Event>();
@@ -121,9 +157,9 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         .context("cannot start the thread that waits for the graph")?;
 
     let mut observer: Box<dyn RunObserver> = if json {
-        Box::new(json_log::JsonLog::new())
+        Box::new(json_log::JsonLog::new(args.log_level.level()))
     } else {
-        Box::new(status_view::StatusView::new(&stats.snapshot(), io::stderr().is_terminal()))
+        Box::new(status_view::StatusView::new(&stats.snapshot(), io::stderr().is_terminal(), args.log_level.level()))
     };
     loop {
         crossbeam_channel::select! {
@@ -141,6 +177,15 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         Outcome::Completed | Outcome::Stopped => ExitCode::SUCCESS,
         Outcome::Failed { .. } => ExitCode::FAILURE,
     })
+}
+
+/// A duration of at most [`MAX_GRACE_PERIOD`] (one hour).
+fn parse_grace_period(text: &str) -> Result<Duration, String> {
+    let grace = parse_duration(text)?;
+    if grace > MAX_GRACE_PERIOD {
+        return Err(format!("`{text}` is longer than the longest grace period, {} s", MAX_GRACE_PERIOD.as_secs()));
+    }
+    Ok(grace)
 }
 
 /// Parses `2s`, `500ms`, `250us`, `1.5s`, or a bare number of seconds.
@@ -179,5 +224,9 @@ mod tests {
         assert_eq!(parse_duration("250us"), Ok(Duration::from_micros(250)));
         assert!(parse_duration("soon").is_err());
         assert!(parse_duration("3 fortnights").is_err());
+        assert!(parse_duration("99999999999999999999999").is_err(), "beyond what a Duration holds");
+        assert_eq!(parse_grace_period("1h").ok(), None);
+        assert_eq!(parse_grace_period("3600s"), Ok(MAX_GRACE_PERIOD));
+        assert!(parse_grace_period("3601").is_err());
     }
 }
