@@ -38,7 +38,7 @@ HERE = Path(__file__).resolve().parent
 PINNED = ["open3d==0.19.0", "numpy==2.4.6", "scipy==1.17.1"]
 CHILD_MARK = "CELLFLOW_O3D_COMPARE_IN_VENV"
 
-# Open3D's reconstruction system settings (issue 4 item 3, thesis §4.2.1); its TSDF voxel is
+# Open3D's reconstruction system settings (thesis §4.2.1); its TSDF voxel is
 # tsdf_cubic_size / 512.
 OPEN3D_CONFIG = {
     "name": "cellflow comparison",
