@@ -54,3 +54,33 @@ fn api_depends_only_on_schemas() {
     let ours: Vec<_> = dependencies_of(&text).into_iter().filter(|d| d.starts_with("cellflow-")).collect();
     assert_eq!(ours, vec!["cellflow-schemas".to_string()]);
 }
+
+/// **Invariant:** only `llm-client` speaks HTTP to model servers: no other manifest in the
+/// workspace names an HTTP client crate.
+#[test]
+fn only_the_llm_client_speaks_http() {
+    const HTTP_CLIENTS: [&str; 6] = ["ureq", "reqwest", "hyper", "isahc", "attohttpc", "async-openai"];
+    let root = repo_root();
+    let mut manifests = vec![root.join("schemas/Cargo.toml"), root.join("formats/Cargo.toml")];
+    for folder in ["runtime", "operators"] {
+        for entry in fs::read_dir(root.join(folder)).unwrap() {
+            manifests.push(entry.unwrap().path().join("Cargo.toml"));
+        }
+    }
+    let mut checked = 0;
+    for manifest in manifests {
+        let Ok(text) = fs::read_to_string(&manifest) else { continue };
+        let deps = dependencies_of(&text);
+        for client in HTTP_CLIENTS {
+            assert!(
+                !deps.iter().any(|d| d == client),
+                "{} depends on {client}; go through cellflow-llm-client",
+                manifest.display()
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked >= 8, "checked {checked} manifests");
+    let client = fs::read_to_string(root.join("llm-client/Cargo.toml")).unwrap();
+    assert!(dependencies_of(&client).iter().any(|d| d == "ureq"), "the client crate is where HTTP lives");
+}

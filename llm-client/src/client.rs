@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::cassette::{Cassette, CassetteEntry, CassetteMode, request_key};
@@ -47,7 +47,7 @@ impl RetryPolicy {
 }
 
 /// What happened on one attempt that did not succeed, and how long the client waited after it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Attempt {
     /// The HTTP status, when there was a response.
     pub status: Option<u16>,

@@ -23,6 +23,7 @@ mod client;
 mod concurrency;
 mod error;
 pub mod image_part;
+pub mod node_params;
 mod schema_format;
 mod secret;
 mod structured;

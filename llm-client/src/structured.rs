@@ -3,7 +3,7 @@
 //! planner's grounding contract). A rejected reply is sent back with the reason, at most
 //! `max_repairs` times; then the request is refused with every reason.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::{ChatClient, ChatMessage, ChatRequest, Exchange, LlmError, StructuredFormat};
@@ -12,7 +12,7 @@ use crate::{ChatClient, ChatMessage, ChatRequest, Exchange, LlmError, Structured
 const MAX_ECHO_CHARS: usize = 2000;
 
 /// One reply that was not accepted, and why.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Rejection {
     /// The start of the reply text (data: shown, never run).
     pub reply_text: String,

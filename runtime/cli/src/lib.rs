@@ -9,6 +9,7 @@ pub fn builtin_registry() -> Registry {
     cellflow_camera::register(&mut registry);
     cellflow_debug::register(&mut registry);
     cellflow_io::register(&mut registry);
+    cellflow_llm::register(&mut registry);
     cellflow_manipulation::register(&mut registry);
     cellflow_recon::register(&mut registry);
     cellflow_robot::register(&mut registry);
