@@ -14,6 +14,8 @@ pub mod type_names {
     pub const STRUCTURED: &str = "cellflow/Structured";
     /// Structured schema of [`crate::OccupancyGridMsg`].
     pub const OCCUPANCY_GRID: &str = "cellflow/OccupancyGrid";
+    /// Numbered marks over an image, for a planner ([`crate::MarkSet`]).
+    pub const MARK_SET: &str = "cellflow/MarkSet";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
@@ -30,10 +32,11 @@ pub enum MessageKind {
     Tick,
     Structured,
     Mesh,
+    MarkSet,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 9] = [
+    pub const ALL: [MessageKind; 10] = [
         MessageKind::Image,
         MessageKind::CameraInfo,
         MessageKind::RgbdFrame,
@@ -43,6 +46,7 @@ impl MessageKind {
         MessageKind::Tick,
         MessageKind::Structured,
         MessageKind::Mesh,
+        MessageKind::MarkSet,
     ];
 
     pub fn type_name(self) -> &'static str {
@@ -56,6 +60,7 @@ impl MessageKind {
             MessageKind::Tick => type_names::TICK,
             MessageKind::Structured => type_names::STRUCTURED,
             MessageKind::Mesh => type_names::MESH,
+            MessageKind::MarkSet => type_names::MARK_SET,
         }
     }
 
@@ -75,6 +80,7 @@ impl MessageKind {
             MessageKind::Tick => 7,
             MessageKind::Structured => 8,
             MessageKind::Mesh => 9,
+            MessageKind::MarkSet => 10,
         }
     }
 

@@ -277,6 +277,7 @@ fn text_and_names_must_be_utf8() {
                 (MessageKind::Text, 0)
                     | (MessageKind::Structured, 0)
                     | (MessageKind::Pose, 0 | 1)
+                    | (MessageKind::MarkSet, 0 | 2)
                     | (
                         MessageKind::Image | MessageKind::CameraInfo | MessageKind::RgbdFrame | MessageKind::PointCloud,
                         0
@@ -304,5 +305,39 @@ fn no_single_byte_change_panics_any_parser() {
                 let _ = parse_with_all(kind, &changed);
             }
         }
+    }
+}
+
+/// Mark sets whose meta or records break an invariant of `cellflow/MarkSet`: each is refused by
+/// the view with a reason, never read as marks.
+#[test]
+fn lying_mark_sets() {
+    let msg = mark_set(false);
+    let meta = meta_offset(&msg);
+    let marks_at = read_u64(msg.bytes(), TABLE_OFFSET + 16) as usize;
+    // MarkRecord: id, mask_index, level, area, bbox[4], centroid[2], label_point[2], class, confidence.
+    let record = 56;
+    let lies: Vec<(&str, Patch)> = vec![
+        ("mark_count + 1", Box::new(move |b| put_u32(b, meta + 8, 4))),
+        ("mark_count 0", Box::new(move |b| put_u32(b, meta + 8, 0))),
+        ("an image narrower than a bbox", Box::new(move |b| put_u32(b, meta, 7))),
+        ("a NaN view offset", Box::new(move |b| put_u64(b, meta + 16, f64::NAN.to_bits()))),
+        ("a negative view scale", Box::new(move |b| put_u64(b, meta + 32, (-1.0f64).to_bits()))),
+        ("a repeated id", Box::new(move |b| put_u32(b, marks_at + record, 1))),
+        ("id 0", Box::new(move |b| put_u32(b, marks_at, 0))),
+        ("level 0", Box::new(move |b| put_u32(b, marks_at + 8, 0))),
+        ("level 7", Box::new(move |b| put_u32(b, marks_at + 8, 7))),
+        ("area 0", Box::new(move |b| put_u32(b, marks_at + 12, 0))),
+        ("area above the bbox", Box::new(move |b| put_u32(b, marks_at + 12, 13))),
+        ("an inverted bbox", Box::new(move |b| put_u32(b, marks_at + 16, 5))),
+        ("a NaN centroid", Box::new(move |b| put_u32(b, marks_at + 32, f32::NAN.to_bits()))),
+        ("a label point outside", Box::new(move |b| put_u32(b, marks_at + 40, 6))),
+        ("a class beyond the vocabulary", Box::new(move |b| put_u32(b, marks_at + 48, 5))),
+        ("a confidence above 1", Box::new(move |b| put_u32(b, marks_at + 52, 1.5f32.to_bits()))),
+        ("a record cut short", Box::new(move |b| put_u64(b, TABLE_OFFSET + 16 + 8, 3 * record as u64 - 4))),
+    ];
+    assert!(parse_as(MessageKind::MarkSet, &msg).is_ok());
+    for (what, lie) in &lies {
+        assert_err("mark set", what, MessageKind::MarkSet, &patched(&msg, lie));
     }
 }

@@ -41,7 +41,8 @@ fn type_names_are_stable() {
             "cellflow/Text",
             "cellflow/Tick",
             "cellflow/Structured",
-            "cellflow/Mesh"
+            "cellflow/Mesh",
+            "cellflow/MarkSet"
         ]
     );
     for kind in MessageKind::ALL {
