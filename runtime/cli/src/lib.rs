@@ -11,6 +11,7 @@ pub fn builtin_registry() -> Registry {
     cellflow_io::register(&mut registry);
     cellflow_llm::register(&mut registry);
     cellflow_manipulation::register(&mut registry);
+    cellflow_plan::register(&mut registry);
     cellflow_recon::register(&mut registry);
     cellflow_robot::register(&mut registry);
     registry

@@ -1,0 +1,24 @@
+//! Task planners of cellflow (thesis chapter 3).
+//!
+//! - [`ops::coarse_to_fine::CoarseToFinePlanner`] is `plan/coarse-to-fine`: the vision-grounded
+//!   coarse-to-fine CoT planner of §3.2.4 ([`coarse_to_fine`]), which asks a vision-language
+//!   model about marked images and accepts only replies that pass the grounding contract
+//!   ([`grounding`]).
+//!
+//! A key design decision: a plan is data with a status. Grounded plans and refused plans leave
+//! on different ports, so a refused plan never reaches a robot operator, and every plan names
+//! the planner that made it.
+
+pub mod coarse_to_fine;
+pub mod grounding;
+pub mod ops;
+pub mod plan;
+pub mod prompts;
+pub mod replies;
+
+use cellflow_api::Registry;
+
+/// Registers this family's operators: `plan/coarse-to-fine`.
+pub fn register(registry: &mut Registry) {
+    registry.register::<ops::coarse_to_fine::CoarseToFinePlanner>();
+}

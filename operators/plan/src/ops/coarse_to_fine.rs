@@ -1,0 +1,204 @@
+//! `plan/coarse-to-fine`: the chapter 3 planner node (named `planner` in the graphs). It takes
+//! the marked global image with its `MarkSet` and the marked fine views of candidate ROIs with
+//! theirs, runs the coarse and fine stages against a model or a cassette
+//! ([`crate::coarse_to_fine`]), and sends a grounded plan on `plan` or a refused one on
+//! `refusal`, with the prompts and replies on `trace`.
+//!
+//! Fine images and fine mark sets are paired in arrival order (one marks node makes both); each
+//! fine mark set names the global mark its view was cut around. The planner runs when
+//! `fine_views` views have arrived, or when its inputs end.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use cellflow_api::schemas::{ImageView, MarkSetView, MessageBuf, Structured, type_names};
+use cellflow_api::{
+    InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
+    ParamType, Params, PortSpec, PortType,
+};
+use cellflow_llm_client::ContentPart;
+use cellflow_llm_client::image_part;
+use cellflow_llm_client::node_params::{self, NodeSettings};
+
+use crate::coarse_to_fine::{CoarseToFine, MarkedView};
+use crate::plan::{PLAN, PLANNER_TRACE, PlanStatus};
+
+pub struct CoarseToFinePlanner {
+    planner: CoarseToFine,
+    settings: NodeSettings,
+    task: String,
+    fine_views: usize,
+    global_image: Option<ContentPart>,
+    global_marks: Option<cellflow_api::schemas::MarkSet>,
+    fine_images: VecDeque<(ContentPart, (u32, u32))>,
+    fine_marks: VecDeque<cellflow_api::schemas::MarkSet>,
+    fine: BTreeMap<u32, MarkedView>,
+    stamp: u64,
+}
+
+impl CoarseToFinePlanner {
+    fn encode(&self, message: &MessageBuf, port: &str) -> Result<(ContentPart, (u32, u32)), OperatorError> {
+        let view = ImageView::parse(message)?;
+        let part = image_part::image_part(
+            &view.image,
+            self.settings.image_encoding,
+            Some(self.settings.image_detail),
+            self.settings.max_image_bytes,
+        )
+        .map_err(|e| OperatorError::BadInput(format!("input `{port}`: {e}")))?;
+        Ok((part, (view.image.width(), view.image.height())))
+    }
+
+    fn pair_fine_views(&mut self) -> Result<(), OperatorError> {
+        while !self.fine_images.is_empty() && !self.fine_marks.is_empty() {
+            let (image, size) = self.fine_images.pop_front().expect("checked non-empty");
+            let marks = self.fine_marks.pop_front().expect("checked non-empty");
+            let Some(parent) = marks.parent_mark_id else {
+                return Err(OperatorError::BadInput(format!(
+                    "input `fine_marks`: mark set of `{}` names no parent mark; fine views come from vision/roi-view",
+                    marks.source_id
+                )));
+            };
+            if size != (marks.image_width, marks.image_height) {
+                return Err(OperatorError::BadInput(format!(
+                    "fine view of mark {parent}: the image is {}x{} but its marks are of a {}x{} image",
+                    size.0, size.1, marks.image_width, marks.image_height
+                )));
+            }
+            self.fine.insert(parent, MarkedView { image, marks });
+        }
+        Ok(())
+    }
+
+    fn run(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        let (Some(image), Some(marks)) = (self.global_image.take(), self.global_marks.take()) else {
+            return Ok(());
+        };
+        let global = MarkedView { image, marks };
+        out.log(
+            LogLevel::Info,
+            format!(
+                "planning `{}` over {} global marks and {} fine views with {}",
+                self.task,
+                global.marks.marks.len(),
+                self.fine.len(),
+                crate::coarse_to_fine::planner_name(&self.settings)
+            ),
+        );
+        let run = self.planner.plan(&self.task, &global, &self.fine);
+        self.fine.clear();
+        out.send("trace", Structured::encode(PLANNER_TRACE, &run.trace, self.stamp)?)?;
+        match run.plan.status {
+            PlanStatus::Grounded => {
+                out.log(LogLevel::Info, format!("grounded plan of {} steps", run.plan.steps.len()));
+                out.send("plan", Structured::encode(PLAN, &run.plan, self.stamp)?)?;
+            }
+            PlanStatus::Refused => {
+                let reasons: Vec<String> =
+                    run.plan.refusals.iter().map(|r| format!("{}: {}", r.stage, r.reasons.join("; "))).collect();
+                out.log(LogLevel::Warn, format!("plan refused ({})", reasons.join(" | ")));
+                out.send("refusal", Structured::encode(PLAN, &run.plan, self.stamp)?)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn ready(&self) -> bool {
+        self.global_image.is_some()
+            && self.global_marks.is_some()
+            && self.fine_views > 0
+            && self.fine.len() >= self.fine_views
+    }
+}
+
+impl Operator for CoarseToFinePlanner {
+    fn spec() -> OperatorSpec {
+        let mut spec = OperatorSpec::new(
+            "plan/coarse-to-fine",
+            OperatorKind::Transform,
+            "The chapter 3 coarse-to-fine vision-grounded planner: marked views in, a grounded (or refused) plan out",
+        )
+        .input(PortSpec::new("global_image", PortType::Named(type_names::IMAGE), "the marked global image Ω_c"))
+        .input(PortSpec::new("global_marks", PortType::Named(type_names::MARK_SET), "the global view's marks"))
+        .input(PortSpec::new("fine_image", PortType::Named(type_names::IMAGE), "marked fine views Ω_f(g), one per ROI"))
+        .input(PortSpec::new(
+            "fine_marks",
+            PortType::Named(type_names::MARK_SET),
+            "the fine views' marks, each naming its parent mark",
+        ))
+        .output(PortSpec::new("plan", PortType::Named(PLAN), "a grounded plan (the only kind a robot may receive)"))
+        .output(PortSpec::new("refusal", PortType::Named(PLAN), "a refused plan with its reasons, and no steps"))
+        .output(PortSpec::new("trace", PortType::Named(PLANNER_TRACE), "every stage's prompt, reply and rejections"))
+        .param(ParamSpec::required("task", ParamType::String, "the task q in words (what went wrong, what to achieve)"))
+        .param(ParamSpec::with_default(
+            "fine_views",
+            ParamType::Int { min: Some(0), max: Some(1000) },
+            0i64,
+            "plan once this many fine views arrived; 0: plan when the inputs end",
+        ))
+        .param(ParamSpec::with_default(
+            "max_repairs",
+            ParamType::Int { min: Some(0), max: Some(5) },
+            2i64,
+            "times a reply that breaks the schema or the grounding contract is sent back before the stage is refused",
+        ));
+        for param in node_params::param_specs() {
+            spec = spec.param(param);
+        }
+        spec
+    }
+
+    fn new(params: &Params, _ctx: &InitContext) -> Result<CoarseToFinePlanner, OperatorError> {
+        let settings = NodeSettings::from_params(params)?;
+        let task = params.str("task")?.trim().to_string();
+        if task.is_empty() {
+            return Err(ParamError::Invalid { name: "task".into(), reason: "is empty".into() }.into());
+        }
+        let client = settings.client().map_err(OperatorError::other)?;
+        let max_repairs = params.usize("max_repairs")? as u32;
+        Ok(CoarseToFinePlanner {
+            planner: CoarseToFine::new(client, settings.clone(), max_repairs),
+            settings,
+            task,
+            fine_views: params.usize("fine_views")?,
+            global_image: None,
+            global_marks: None,
+            fine_images: VecDeque::new(),
+            fine_marks: VecDeque::new(),
+            fine: BTreeMap::new(),
+            stamp: 0,
+        })
+    }
+
+    fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        match input.port {
+            "global_image" => self.global_image = Some(self.encode(input.message, "global_image")?.0),
+            "global_marks" => {
+                let view = MarkSetView::parse(input.message)?;
+                self.stamp = view.timestamp_ns;
+                self.global_marks = Some(view.to_owned());
+            }
+            "fine_image" => {
+                let encoded = self.encode(input.message, "fine_image")?;
+                self.fine_images.push_back(encoded);
+                self.pair_fine_views()?;
+            }
+            "fine_marks" => {
+                self.fine_marks.push_back(MarkSetView::parse(input.message)?.to_owned());
+                self.pair_fine_views()?;
+            }
+            other => return Err(OperatorError::BadInput(format!("no input `{other}`"))),
+        }
+        if self.ready() { self.run(out) } else { Ok(()) }
+    }
+
+    fn on_stop(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        if self.global_marks.is_none() && self.global_image.is_none() {
+            return Ok(());
+        }
+        if self.global_marks.is_none() || self.global_image.is_none() {
+            out.log(LogLevel::Warn, "the inputs ended with a global image or mark set missing: nothing planned");
+            return Ok(());
+        }
+        self.run(out)
+    }
+}
