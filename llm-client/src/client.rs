@@ -68,6 +68,16 @@ pub enum ExchangeSource {
     Replayed,
 }
 
+impl ExchangeSource {
+    pub fn name(self) -> &'static str {
+        match self {
+            ExchangeSource::Live => "live",
+            ExchangeSource::Recorded => "recorded",
+            ExchangeSource::Replayed => "replayed",
+        }
+    }
+}
+
 /// One request and its reply.
 #[derive(Clone, Debug)]
 pub struct Exchange {

@@ -33,9 +33,9 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ),
         ParamSpec::with_default(
             "mode",
-            ParamType::Choice(&["live", "record", "replay"]),
-            "live",
-            "live: call the endpoint; record: call it and append each exchange to `cassette`; replay: answer from `cassette`, no network",
+            ParamType::Choice(&["auto", "live", "record", "replay"]),
+            "auto",
+            "auto: live when `endpoint` is set, else replay when `cassette` is, else no model; live: call the endpoint; record: call it and append each exchange to `cassette`; replay: answer from `cassette`, no network",
         ),
         ParamSpec::with_default("cassette", ParamType::Path, "", "JSONL cassette for record and replay"),
         ParamSpec::with_default(
@@ -113,7 +113,9 @@ pub struct NodeSettings {
     pub endpoint: String,
     pub model: String,
     pub api_key_env: String,
-    pub mode: CassetteMode,
+    /// `None`: no model to talk to (mode `auto` with neither an endpoint nor a cassette); a
+    /// planner then falls back to its offline planner, `llm/chat` refuses to start.
+    pub mode: Option<CassetteMode>,
     pub cassette: Option<PathBuf>,
     pub temperature: f64,
     pub seed: Option<i64>,
@@ -134,14 +136,24 @@ fn invalid(name: &str, reason: impl Into<String>) -> ParamError {
 impl NodeSettings {
     pub fn from_params(params: &Params) -> Result<NodeSettings, ParamError> {
         let mode_word = params.str("mode")?;
-        let mode = CassetteMode::parse(mode_word)
-            .ok_or_else(|| invalid("mode", format!("`{mode_word}` is not live, record or replay")))?;
+        let endpoint = params.str("endpoint")?.trim().to_string();
+        let cassette = params.opt_path("cassette");
+        let mode = match mode_word {
+            "auto" if !endpoint.is_empty() => Some(CassetteMode::Live),
+            "auto" if cassette.is_some() => Some(CassetteMode::Replay),
+            "auto" => None,
+            word => Some(
+                CassetteMode::parse(word)
+                    .ok_or_else(|| invalid("mode", format!("`{word}` is not auto, live, record or replay")))?,
+            ),
+        };
         let model = params.str("model")?.trim().to_string();
-        if model.is_empty() {
+        if mode.is_some() && model.is_empty() {
             return Err(invalid("model", "is empty; name the model (it is sent in every request)"));
         }
-        let cassette = params.opt_path("cassette");
-        if mode != CassetteMode::Live && cassette.is_none() {
+        if let Some(mode) = mode.filter(|m| *m != CassetteMode::Live)
+            && cassette.is_none()
+        {
             return Err(invalid("cassette", format!("mode `{}` needs a cassette file", mode.name())));
         }
         let image_encoding = match params.str("image_format")? {
@@ -153,7 +165,7 @@ impl NodeSettings {
             .ok_or_else(|| invalid("image_detail", format!("`{detail_word}` is not auto, low or high")))?;
         let seed = params.i64("seed")?;
         Ok(NodeSettings {
-            endpoint: params.str("endpoint")?.trim().to_string(),
+            endpoint,
             model,
             api_key_env: params.str("api_key_env")?.trim().to_string(),
             mode,
@@ -174,13 +186,18 @@ impl NodeSettings {
 
     /// The client these settings describe (reads the key in live and record modes).
     pub fn client(&self) -> Result<ChatClient, LlmError> {
+        let Some(mode) = self.mode else {
+            return Err(LlmError::Config(
+                "no model to talk to: set `endpoint` (live) or `cassette` (replay), or choose a mode".into(),
+            ));
+        };
         ChatClient::builder(self.endpoint.clone())
             .api_key_env(self.api_key_env.clone())
             .timeout(self.timeout)
             .retry(RetryPolicy { max_retries: self.max_retries, ..RetryPolicy::default() })
             .max_concurrency(self.max_concurrency)
             .max_reply_bytes(self.max_reply_bytes)
-            .cassette(self.mode, self.cassette.clone())
+            .cassette(mode, self.cassette.clone())
             .build()
     }
 
@@ -196,12 +213,13 @@ impl NodeSettings {
     /// What to say in a log line about where replies come from (no key, no query string).
     pub fn describe(&self) -> String {
         match self.mode {
-            CassetteMode::Replay => format!(
+            None => "no model (no endpoint, no cassette)".into(),
+            Some(CassetteMode::Replay) => format!(
                 "replaying {} (model `{}`)",
                 self.cassette.as_deref().map(|p| p.display().to_string()).unwrap_or_default(),
                 self.model
             ),
-            mode => {
+            Some(mode) => {
                 let base = self.endpoint.split('?').next().unwrap_or_default();
                 format!("{} `{}` at {base}", mode.name(), self.model)
             }
@@ -227,13 +245,19 @@ mod tests {
 
     #[test]
     fn defaults_read_and_the_mode_rules_hold() {
-        let params = defaults().with("model", "m");
+        let params = defaults().with("model", "m").with("endpoint", "http://127.0.0.1:9/v1");
         let settings = NodeSettings::from_params(&params).unwrap();
-        assert_eq!((settings.temperature, settings.seed, settings.mode), (0.1, None, CassetteMode::Live));
+        assert_eq!((settings.temperature, settings.seed, settings.mode), (0.1, None, Some(CassetteMode::Live)));
         let request = settings.request(vec![]);
         assert_eq!((request.temperature, request.max_tokens), (Some(0.1), Some(1024)));
 
-        assert!(NodeSettings::from_params(&defaults()).unwrap_err().to_string().contains("model"));
+        let nothing = NodeSettings::from_params(&defaults()).unwrap();
+        assert_eq!(nothing.mode, None, "auto with no endpoint and no cassette: no model");
+        assert!(nothing.client().unwrap_err().to_string().contains("no model"));
+        let cassette = NodeSettings::from_params(&defaults().with("model", "m").with("cassette", "c.jsonl")).unwrap();
+        assert_eq!(cassette.mode, Some(CassetteMode::Replay));
+        let endpoint_no_model = defaults().with("endpoint", "http://127.0.0.1:9/v1");
+        assert!(NodeSettings::from_params(&endpoint_no_model).unwrap_err().to_string().contains("model"));
         let replay = defaults().with("model", "m").with("mode", "replay");
         assert!(NodeSettings::from_params(&replay).unwrap_err().to_string().contains("cassette"));
         let seeded = defaults().with("model", "m").with("seed", ParamValue::Int(3));

@@ -2,7 +2,7 @@
 //! the request's key, where the reply came from, the texts, usage and the failed attempts.
 //! Images are left out (the cassette holds them); the key is never in it.
 
-use cellflow_llm_client::{Attempt, Exchange, ExchangeSource, Rejection, Usage};
+use cellflow_llm_client::{Attempt, Exchange, Rejection, Usage};
 use serde::{Deserialize, Serialize};
 
 /// The schema name of [`LlmExchange`] messages.
@@ -29,11 +29,7 @@ pub struct LlmExchange {
 
 impl LlmExchange {
     pub fn new(exchange: &Exchange, model: &str, prompt: &str, reply: &str, rejections: Vec<Rejection>) -> LlmExchange {
-        let source = match exchange.source {
-            ExchangeSource::Live => "live",
-            ExchangeSource::Recorded => "recorded",
-            ExchangeSource::Replayed => "replayed",
-        };
+        let source = exchange.source.name();
         LlmExchange {
             key: exchange.key.clone(),
             source: source.into(),

@@ -91,11 +91,7 @@ impl Chat {
             format!(
                 "{} B reply ({}, {} failed attempts, {} rejected replies) from {}",
                 reply.len(),
-                match exchange.source {
-                    cellflow_llm_client::ExchangeSource::Live => "live",
-                    cellflow_llm_client::ExchangeSource::Recorded => "recorded",
-                    cellflow_llm_client::ExchangeSource::Replayed => "replayed",
-                },
+                exchange.source.name(),
                 exchange.attempts.len(),
                 rejections.len(),
                 self.settings.describe()
@@ -300,9 +296,11 @@ mod tests {
         let no_model = Chat::spec().default_params().with("endpoint", "http://127.0.0.1:9/v1");
         assert!(Chat::new(&no_model, &InitContext::new("chat")).err().expect("refused").to_string().contains("model"));
         let no_url = Chat::spec().default_params().with("model", "m");
-        assert!(
-            Chat::new(&no_url, &InitContext::new("chat")).err().expect("refused").to_string().contains("endpoint URL")
-        );
+        let err = Chat::new(&no_url, &InitContext::new("chat")).err().expect("refused").to_string();
+        assert!(err.contains("no model to talk to") && err.contains("endpoint"), "{err}");
+        let bad_url = no_url.with("mode", "live").with("endpoint", "ftp://x");
+        let err = Chat::new(&bad_url, &InitContext::new("chat")).err().expect("refused").to_string();
+        assert!(err.contains("endpoint URL"), "{err}");
         let depth = Image::new(2, 2, Encoding::Depth16).build_from(&[0; 8]).unwrap();
         let server = ScriptedServer::start(vec![]);
         let mut op = Chat::new(

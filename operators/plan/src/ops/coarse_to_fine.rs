@@ -4,6 +4,9 @@
 //! ([`crate::coarse_to_fine`]), and sends a grounded plan on `plan` or a refused one on
 //! `refusal`, with the prompts and replies on `trace`.
 //!
+//! With mode `auto` (the default) and neither `endpoint` nor `cassette` set, it plans with the
+//! offline planner ([`crate::offline`]) instead, and says so in the plan and the log.
+//!
 //! Fine images and fine mark sets are paired in arrival order (one marks node makes both); each
 //! fine mark set names the global mark its view was cut around. The planner runs when
 //! `fine_views` views have arrived, or when its inputs end.
@@ -19,11 +22,19 @@ use cellflow_llm_client::ContentPart;
 use cellflow_llm_client::image_part;
 use cellflow_llm_client::node_params::{self, NodeSettings};
 
-use crate::coarse_to_fine::{CoarseToFine, MarkedView};
-use crate::plan::{PLAN, PLANNER_TRACE, PlanStatus};
+use crate::coarse_to_fine::{CoarseToFine, MarkedView, PlannerRun};
+use crate::offline::OfflinePlanner;
+use crate::plan::{PLAN, PLANNER_TRACE, PlanStatus, PlannerTrace};
+
+/// Who answers: the model (live, record, replay), or, with no endpoint and no cassette, the
+/// offline planner, named as such in every plan and log line.
+enum Planner {
+    Model(Box<CoarseToFine>),
+    Offline(OfflinePlanner),
+}
 
 pub struct CoarseToFinePlanner {
-    planner: CoarseToFine,
+    planner: Planner,
     settings: NodeSettings,
     task: String,
     fine_views: usize,
@@ -74,17 +85,26 @@ impl CoarseToFinePlanner {
             return Ok(());
         };
         let global = MarkedView { image, marks };
+        let name = match &self.planner {
+            Planner::Model(_) => crate::coarse_to_fine::planner_name(&self.settings),
+            Planner::Offline(offline) => format!("{} (no endpoint and no cassette)", offline.name()),
+        };
         out.log(
             LogLevel::Info,
             format!(
-                "planning `{}` over {} global marks and {} fine views with {}",
+                "planning `{}` over {} global marks and {} fine views with {name}",
                 self.task,
                 global.marks.marks.len(),
                 self.fine.len(),
-                crate::coarse_to_fine::planner_name(&self.settings)
             ),
         );
-        let run = self.planner.plan(&self.task, &global, &self.fine);
+        let run = match &self.planner {
+            Planner::Model(model) => model.plan(&self.task, &global, &self.fine),
+            Planner::Offline(offline) => {
+                let fine = self.fine.iter().map(|(id, view)| (*id, view.marks.clone())).collect();
+                PlannerRun { plan: offline.plan(&self.task, &global.marks, &fine), trace: PlannerTrace::default() }
+            }
+        };
         self.fine.clear();
         out.send("trace", Structured::encode(PLANNER_TRACE, &run.trace, self.stamp)?)?;
         match run.plan.status {
@@ -153,10 +173,17 @@ impl Operator for CoarseToFinePlanner {
         if task.is_empty() {
             return Err(ParamError::Invalid { name: "task".into(), reason: "is empty".into() }.into());
         }
-        let client = settings.client().map_err(OperatorError::other)?;
         let max_repairs = params.usize("max_repairs")? as u32;
+        let planner = match settings.mode {
+            Some(_) => Planner::Model(Box::new(CoarseToFine::new(
+                settings.client().map_err(OperatorError::other)?,
+                settings.clone(),
+                max_repairs,
+            ))),
+            None => Planner::Offline(OfflinePlanner::default()),
+        };
         Ok(CoarseToFinePlanner {
-            planner: CoarseToFine::new(client, settings.clone(), max_repairs),
+            planner,
             settings,
             task,
             fine_views: params.usize("fine_views")?,

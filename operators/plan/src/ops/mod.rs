@@ -1,3 +1,4 @@
 //! One file per operator: `op: plan/NAME` is `ops/NAME.rs` (`-` → `_`).
 
 pub mod coarse_to_fine;
+pub mod offline;
