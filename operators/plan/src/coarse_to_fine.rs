@@ -20,16 +20,30 @@ use cellflow_llm_client::node_params::NodeSettings;
 use cellflow_llm_client::{ChatClient, ChatMessage, ContentPart, StructuredError, StructuredFormat, Validated};
 use cellflow_schemas::MarkSet;
 
-use crate::grounding::{check_coarse, check_fine, resolve_target};
+use crate::grounding::{MarkLabels, check_coarse, check_fine, resolve_target};
 use crate::plan::{Plan, PlanRefusal, PlanStatus, PlanStep, PlannerTrace, StageTrace};
 use crate::prompts::{self, SYSTEM};
 use crate::replies::{CoarseReply, FineReply};
 
-/// One marked view: the encoded marked image (Ω) and its inventory (ℳ).
+/// One marked view: the encoded marked image (Ω), its inventory (ℳ), and optionally its label
+/// image (per pixel the id of the mark covering it, row-major), against which targets are
+/// checked to lie inside their masks.
 #[derive(Clone, Debug)]
 pub struct MarkedView {
     pub image: ContentPart,
     pub marks: MarkSet,
+    pub labels: Option<Vec<u16>>,
+}
+
+impl MarkedView {
+    /// The label image as the grounding check takes it.
+    pub fn mark_labels(&self) -> Option<MarkLabels<'_>> {
+        self.labels.as_deref().map(|ids| MarkLabels {
+            width: self.marks.image_width,
+            height: self.marks.image_height,
+            ids,
+        })
+    }
 }
 
 /// What a planner run produced: the plan (grounded or refused) and the trace of every stage.
@@ -160,9 +174,12 @@ impl CoarseToFine {
                 Ok(done) => done.value,
                 Err(refusal) => return refuse(refusal, trace),
             };
-            let target = resolve_target(&view.marks, fine_reply.target_mark_id, None);
-            let destination =
-                fine_reply.parameters.destination_mark_id.map(|id| resolve_target(&view.marks, id, None)).transpose();
+            let target = resolve_target(&view.marks, fine_reply.target_mark_id, view.mark_labels());
+            let destination = fine_reply
+                .parameters
+                .destination_mark_id
+                .map(|id| resolve_target(&view.marks, id, view.mark_labels()))
+                .transpose();
             let (target, destination) = match (target, destination) {
                 (Ok(t), Ok(d)) => (t, d),
                 (Err(reason), _) | (_, Err(reason)) => {

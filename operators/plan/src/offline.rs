@@ -118,6 +118,18 @@ impl<M: ClassMatcher> OfflinePlanner<M> {
 
     /// Plans `task` over the global inventory and the fine views' inventories.
     pub fn plan(&self, task: &str, global: &MarkSet, fine: &BTreeMap<u32, MarkSet>) -> Plan {
+        self.plan_with_labels(task, global, fine, &BTreeMap::new())
+    }
+
+    /// [`OfflinePlanner::plan`], with label images of some fine views (keyed like `fine`) to
+    /// check the targets against.
+    pub fn plan_with_labels(
+        &self,
+        task: &str,
+        global: &MarkSet,
+        fine: &BTreeMap<u32, MarkSet>,
+        labels: &BTreeMap<u32, Vec<u16>>,
+    ) -> Plan {
         let name = self.name();
         let refuse = |stage: &str, reason: String| {
             Plan::refused(
@@ -165,7 +177,12 @@ impl<M: ClassMatcher> OfflinePlanner<M> {
             };
             let class = target_mark.class.as_ref().map(|(c, _)| c.as_str()).unwrap_or_default();
             let (skill, mode) = skill_for(*role, task, class);
-            let target = match resolve_target(view, target_mark.id, None) {
+            let view_labels = labels.get(&robot.id).map(|ids| crate::grounding::MarkLabels {
+                width: view.image_width,
+                height: view.image_height,
+                ids,
+            });
+            let target = match resolve_target(view, target_mark.id, view_labels) {
                 Ok(target) => target,
                 Err(reason) => return refuse(&stage, reason),
             };

@@ -54,7 +54,11 @@ fn view(marks: MarkSet) -> MarkedView {
         &pixels,
     )
     .unwrap();
-    MarkedView { image: image_part::image_part(&image, ImageEncoding::Png, None, 1 << 20).unwrap(), marks }
+    MarkedView {
+        image: image_part::image_part(&image, ImageEncoding::Png, None, 1 << 20).unwrap(),
+        marks,
+        labels: None,
+    }
 }
 
 fn global() -> MarkedView {

@@ -111,3 +111,61 @@ fn plan_offline_plans_when_the_views_are_in_and_refuses_what_it_cannot_match() {
     assert_eq!(rec.sent_on(0).count(), 0, "a refused plan never leaves on `plan`");
     assert_eq!(decode(&rec, 1)[0].status, PlanStatus::Refused);
 }
+
+/// A label image per fine view: `hole` makes the label point of mark `hole` a pixel outside
+/// its mask (labelled 0).
+fn labels(marks: &MarkSet, hole: Option<u32>) -> MessageBuf {
+    let (w, h) = (marks.image_width, marks.image_height);
+    let mut ids = vec![0u16; (w * h) as usize];
+    for mark in &marks.marks {
+        let [x0, y0, x1, y1] = mark.bbox;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                ids[(y * w + x) as usize] = mark.id as u16;
+            }
+        }
+        if hole == Some(mark.id) {
+            let [x, y] = mark.label_point;
+            ids[(y * w + x) as usize] = 0;
+        }
+    }
+    let bytes: Vec<u8> = ids.iter().flat_map(|v| v.to_ne_bytes()).collect();
+    Image::new(w, h, Encoding::Label16).build_from(&bytes).unwrap()
+}
+
+fn plan_with_labels(hole: Option<u32>) -> (Vec<Plan>, Vec<Plan>) {
+    let spec = CoarseToFinePlanner::spec();
+    let params = spec.default_params().with("task", TASK);
+    let ctx = InitContext {
+        node_id: "planner".into(),
+        input_names: ["global_image", "global_marks", "fine_image", "fine_marks", "fine_labels"]
+            .map(String::from)
+            .to_vec(),
+    };
+    let mut node = CoarseToFinePlanner::new(&params, &ctx).map_err(|e| e.to_string()).unwrap();
+    let mut rec = RecordingEmitter::default();
+    let (global, fine) = views();
+    let mut send = |port: &str, message: MessageBuf| {
+        node.on_input(Input { port, index: 0, message: &message }, &mut rec.outputs(&spec)).unwrap()
+    };
+    send("global_image", image(&global));
+    send("global_marks", global.build().unwrap());
+    for marks in &fine {
+        send("fine_image", image(marks));
+        send("fine_marks", marks.build().unwrap());
+        send("fine_labels", labels(marks, hole));
+    }
+    node.on_stop(&mut rec.outputs(&spec)).unwrap();
+    (decode(&rec, 0), decode(&rec, 1))
+}
+
+#[test]
+fn with_label_images_every_target_is_checked_inside_its_mask() {
+    let (grounded, refused) = plan_with_labels(None);
+    assert_eq!((grounded.len(), refused.len()), (1, 0));
+    // Mark 2 of each fine view is the target (gear, gear tray); make its label point a hole.
+    let (grounded, refused) = plan_with_labels(Some(2));
+    assert_eq!((grounded.len(), refused.len()), (0, 1));
+    let reason = &refused[0].refusals[0].reasons[0];
+    assert!(reason.contains("not inside the mask"), "{reason}");
+}

@@ -7,8 +7,9 @@
 //! With mode `auto` (the default) and neither `endpoint` nor `cassette` set, it plans with the
 //! offline planner ([`crate::offline`]) instead, and says so in the plan and the log.
 //!
-//! Fine images and fine mark sets are paired in arrival order (one marks node makes both); each
-//! fine mark set names the global mark its view was cut around. The planner runs when
+//! Fine images, fine mark sets and (when `fine_labels` is wired) fine label images are paired
+//! in arrival order (one marks node makes them); each fine mark set names the global mark its
+//! view was cut around. With label images, every target pixel is checked against the mask. The planner runs when
 //! `fine_views` views have arrived, or when its inputs end.
 
 use std::collections::{BTreeMap, VecDeque};
@@ -42,6 +43,9 @@ pub struct CoarseToFinePlanner {
     global_marks: Option<cellflow_api::schemas::MarkSet>,
     fine_images: VecDeque<(ContentPart, (u32, u32))>,
     fine_marks: VecDeque<cellflow_api::schemas::MarkSet>,
+    /// Whether `fine_labels` is wired: then every fine view waits for its label image.
+    labels_wired: bool,
+    fine_labels: VecDeque<(Vec<u16>, (u32, u32))>,
     fine: BTreeMap<u32, MarkedView>,
     stamp: u64,
 }
@@ -60,9 +64,13 @@ impl CoarseToFinePlanner {
     }
 
     fn pair_fine_views(&mut self) -> Result<(), OperatorError> {
-        while !self.fine_images.is_empty() && !self.fine_marks.is_empty() {
+        while !self.fine_images.is_empty()
+            && !self.fine_marks.is_empty()
+            && (!self.labels_wired || !self.fine_labels.is_empty())
+        {
             let (image, size) = self.fine_images.pop_front().expect("checked non-empty");
             let marks = self.fine_marks.pop_front().expect("checked non-empty");
+            let labels = self.fine_labels.pop_front();
             let Some(parent) = marks.parent_mark_id else {
                 return Err(OperatorError::BadInput(format!(
                     "input `fine_marks`: mark set of `{}` names no parent mark; fine views come from vision/roi-view",
@@ -75,7 +83,15 @@ impl CoarseToFinePlanner {
                     size.0, size.1, marks.image_width, marks.image_height
                 )));
             }
-            self.fine.insert(parent, MarkedView { image, marks });
+            if let Some((_, labels_size)) = &labels
+                && *labels_size != size
+            {
+                return Err(OperatorError::BadInput(format!(
+                    "fine view of mark {parent}: the label image is {}x{}, the view {}x{}",
+                    labels_size.0, labels_size.1, size.0, size.1
+                )));
+            }
+            self.fine.insert(parent, MarkedView { image, marks, labels: labels.map(|(ids, _)| ids) });
         }
         Ok(())
     }
@@ -84,7 +100,7 @@ impl CoarseToFinePlanner {
         let (Some(image), Some(marks)) = (self.global_image.take(), self.global_marks.take()) else {
             return Ok(());
         };
-        let global = MarkedView { image, marks };
+        let global = MarkedView { image, marks, labels: None };
         let name = match &self.planner {
             Planner::Model(_) => crate::coarse_to_fine::planner_name(&self.settings),
             Planner::Offline(offline) => format!("{} (no endpoint and no cassette)", offline.name()),
@@ -102,7 +118,9 @@ impl CoarseToFinePlanner {
             Planner::Model(model) => model.plan(&self.task, &global, &self.fine),
             Planner::Offline(offline) => {
                 let fine = self.fine.iter().map(|(id, view)| (*id, view.marks.clone())).collect();
-                PlannerRun { plan: offline.plan(&self.task, &global.marks, &fine), trace: PlannerTrace::default() }
+                let labels = self.fine.iter().filter_map(|(id, view)| Some((*id, view.labels.clone()?))).collect();
+                let plan = offline.plan_with_labels(&self.task, &global.marks, &fine, &labels);
+                PlannerRun { plan, trace: PlannerTrace::default() }
             }
         };
         self.fine.clear();
@@ -145,6 +163,14 @@ impl Operator for CoarseToFinePlanner {
             PortType::Named(type_names::MARK_SET),
             "the fine views' marks, each naming its parent mark",
         ))
+        .input(
+            PortSpec::new(
+                "fine_labels",
+                PortType::Named(type_names::IMAGE),
+                "label16 images of the fine views (pixel = mark id, 0 = none), one per view: targets are checked inside their masks",
+            )
+            .optional(),
+        )
         .output(PortSpec::new("plan", PortType::Named(PLAN), "a grounded plan (the only kind a robot may receive)"))
         .output(PortSpec::new("refusal", PortType::Named(PLAN), "a refused plan with its reasons, and no steps"))
         .output(PortSpec::new("trace", PortType::Named(PLANNER_TRACE), "every stage's prompt, reply and rejections"))
@@ -167,7 +193,7 @@ impl Operator for CoarseToFinePlanner {
         spec
     }
 
-    fn new(params: &Params, _ctx: &InitContext) -> Result<CoarseToFinePlanner, OperatorError> {
+    fn new(params: &Params, ctx: &InitContext) -> Result<CoarseToFinePlanner, OperatorError> {
         let settings = NodeSettings::from_params(params)?;
         let task = params.str("task")?.trim().to_string();
         if task.is_empty() {
@@ -191,6 +217,8 @@ impl Operator for CoarseToFinePlanner {
             global_marks: None,
             fine_images: VecDeque::new(),
             fine_marks: VecDeque::new(),
+            labels_wired: ctx.input_names.iter().any(|n| n == "fine_labels"),
+            fine_labels: VecDeque::new(),
             fine: BTreeMap::new(),
             stamp: 0,
         })
@@ -211,6 +239,13 @@ impl Operator for CoarseToFinePlanner {
             }
             "fine_marks" => {
                 self.fine_marks.push_back(MarkSetView::parse(input.message)?.to_owned());
+                self.pair_fine_views()?;
+            }
+            "fine_labels" => {
+                let view = ImageView::parse(input.message)?;
+                let ids =
+                    view.image.label16().map_err(|e| OperatorError::BadInput(format!("input `fine_labels`: {e}")))?;
+                self.fine_labels.push_back((ids.to_vec(), (view.image.width(), view.image.height())));
                 self.pair_fine_views()?;
             }
             other => return Err(OperatorError::BadInput(format!("no input `{other}`"))),
