@@ -18,6 +18,7 @@ pub mod ops;
 pub mod plan;
 pub mod prompts;
 pub mod replies;
+pub mod target_point;
 
 use cellflow_api::Registry;
 

@@ -169,3 +169,40 @@ fn with_label_images_every_target_is_checked_inside_its_mask() {
     let reason = &refused[0].refusals[0].reasons[0];
     assert!(reason.contains("not inside the mask"), "{reason}");
 }
+
+#[test]
+fn with_global_depth_and_a_pose_targets_get_a_world_point() {
+    use cellflow_api::schemas::{Intrinsics, RgbdFrame};
+    let spec = CoarseToFinePlanner::spec();
+    let params = spec.default_params().with("task", TASK);
+    let mut node = CoarseToFinePlanner::new(&params, &InitContext::new("planner")).map_err(|e| e.to_string()).unwrap();
+    let mut rec = RecordingEmitter::default();
+    let (global, fine) = views();
+    let k =
+        Intrinsics { width: global.image_width, height: global.image_height, fx: 20.0, fy: 20.0, cx: 15.0, cy: 5.0 };
+    let n = (k.width * k.height) as usize;
+    let depth: Vec<u8> = vec![1500u16; n].iter().flat_map(|v| v.to_ne_bytes()).collect();
+    let frame = RgbdFrame::new(k, Encoding::Rgb8, Encoding::Depth16, 1000.0)
+        .world_from_camera(Some(nalgebra::Isometry3::identity()))
+        .build_from(&vec![0; n * 3], &depth, None)
+        .unwrap();
+    let mut send = |port: &str, message: MessageBuf| {
+        node.on_input(Input { port, index: 0, message: &message }, &mut rec.outputs(&spec)).unwrap()
+    };
+    send("global_depth", frame);
+    send("global_image", image(&global));
+    send("global_marks", global.build().unwrap());
+    for marks in &fine {
+        send("fine_image", image(marks));
+        send("fine_marks", marks.build().unwrap());
+    }
+    node.on_stop(&mut rec.outputs(&spec)).unwrap();
+    let plan = &decode(&rec, 0)[0];
+    for step in &plan.steps {
+        let [x, _, z] = step.target.point.expect("depth everywhere: every target has a point");
+        assert!((z - 1.5).abs() < 1e-9, "{z}");
+        let expected_x = (step.target.image_pixel[0] - 0.5 - 15.0) * 1.5 / 20.0;
+        assert!((x - expected_x).abs() < 1e-9);
+    }
+    assert!(rec.log_lines().iter().any(|l| l.contains("2 plan targets got a 3-D point")), "{:?}", rec.log_lines());
+}

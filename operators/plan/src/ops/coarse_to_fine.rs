@@ -14,7 +14,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use cellflow_api::schemas::{ImageView, MarkSetView, MessageBuf, Structured, type_names};
+use cellflow_api::schemas::{ImageView, MarkSetView, MessageBuf, RgbdFrameView, Structured, type_names};
 use cellflow_api::{
     InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
     ParamType, Params, PortSpec, PortType,
@@ -26,6 +26,7 @@ use cellflow_llm_client::node_params::{self, NodeSettings};
 use crate::coarse_to_fine::{CoarseToFine, MarkedView, PlannerRun};
 use crate::offline::OfflinePlanner;
 use crate::plan::{PLAN, PLANNER_TRACE, PlanStatus, PlannerTrace};
+use crate::target_point::GlobalDepth;
 
 /// Who answers: the model (live, record, replay), or, with no endpoint and no cassette, the
 /// offline planner, named as such in every plan and log line.
@@ -47,6 +48,8 @@ pub struct CoarseToFinePlanner {
     labels_wired: bool,
     fine_labels: VecDeque<(Vec<u16>, (u32, u32))>,
     fine: BTreeMap<u32, MarkedView>,
+    /// Depth and pose of the global view, when `global_depth` sent a frame with a pose.
+    depth: Option<GlobalDepth>,
     stamp: u64,
 }
 
@@ -114,7 +117,8 @@ impl CoarseToFinePlanner {
                 self.fine.len(),
             ),
         );
-        let run = match &self.planner {
+        let size = (global.marks.image_width, global.marks.image_height);
+        let mut run = match &self.planner {
             Planner::Model(model) => model.plan(&self.task, &global, &self.fine),
             Planner::Offline(offline) => {
                 let fine = self.fine.iter().map(|(id, view)| (*id, view.marks.clone())).collect();
@@ -124,6 +128,10 @@ impl CoarseToFinePlanner {
             }
         };
         self.fine.clear();
+        if let Some(depth) = &self.depth {
+            let filled = depth.attach(&mut run.plan, size);
+            out.log(LogLevel::Info, format!("{filled} plan targets got a 3-D point from the global depth"));
+        }
         out.send("trace", Structured::encode(PLANNER_TRACE, &run.trace, self.stamp)?)?;
         match run.plan.status {
             PlanStatus::Grounded => {
@@ -168,6 +176,14 @@ impl Operator for CoarseToFinePlanner {
                 "fine_labels",
                 PortType::Named(type_names::IMAGE),
                 "label16 images of the fine views (pixel = mark id, 0 = none), one per view: targets are checked inside their masks",
+            )
+            .optional(),
+        )
+        .input(
+            PortSpec::new(
+                "global_depth",
+                PortType::Named(type_names::RGBD_FRAME),
+                "the global view as RGB-D with a camera pose: targets get a 3-D point in the world frame",
             )
             .optional(),
         )
@@ -220,6 +236,7 @@ impl Operator for CoarseToFinePlanner {
             labels_wired: ctx.input_names.iter().any(|n| n == "fine_labels"),
             fine_labels: VecDeque::new(),
             fine: BTreeMap::new(),
+            depth: None,
             stamp: 0,
         })
     }
@@ -240,6 +257,14 @@ impl Operator for CoarseToFinePlanner {
             "fine_marks" => {
                 self.fine_marks.push_back(MarkSetView::parse(input.message)?.to_owned());
                 self.pair_fine_views()?;
+            }
+            "global_depth" => {
+                let frame = RgbdFrameView::parse(input.message)?;
+                self.depth = GlobalDepth::from_rgbd(&frame)
+                    .map_err(|e| OperatorError::BadInput(format!("input `global_depth`: {e}")))?;
+                if self.depth.is_none() {
+                    out.log(LogLevel::Warn, "global_depth has no camera pose: targets get no 3-D point");
+                }
             }
             "fine_labels" => {
                 let view = ImageView::parse(input.message)?;
