@@ -312,7 +312,9 @@ mod tests {
                 assert!(text.contains(port.name) && text.contains(&port.ty.describe()), "{text}");
             }
             for param in &entry.spec.params {
-                let line = text.lines().find(|l| l.trim_start().starts_with(param.name)).expect("a line per param");
+                // The first word, not a prefix: `mode` must not find the line of `model`.
+                let line =
+                    text.lines().find(|l| l.split_whitespace().next() == Some(param.name)).expect("a line per param");
                 match &param.default {
                     Some(default) => assert!(line.contains(&format!("default {default}")), "{line}"),
                     None => assert!(line.contains("required"), "{line}"),
