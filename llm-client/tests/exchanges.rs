@@ -305,3 +305,34 @@ fn nothing_listening_is_a_transport_error_after_the_retries() {
     let err = client.complete(&request()).unwrap_err();
     assert!(matches!(err, LlmError::Transport { attempts: 2, .. }), "{err}");
 }
+
+#[test]
+fn a_reply_cut_at_max_tokens_says_so_in_the_rejection() {
+    let mut body = cellflow_llm_test_server::completion_body("{\"action\": \"pick\", \"target_mark_id\"");
+    body["choices"][0]["finish_reason"] = json!("length");
+    let server = ScriptedServer::start(vec![Scripted::json(200, body)]);
+    let err = client(&server, 0).complete_structured(request(), &format(), 0, |_| Ok(())).unwrap_err();
+    let StructuredError::Refused { rejections, .. } = &err else { panic!("refused, got {err}") };
+    assert!(rejections[0].reason.contains("cut at max_tokens"), "{}", rejections[0].reason);
+}
+
+#[test]
+fn https_endpoints_go_through_the_tls_stack() {
+    // A loopback listener behind an https:// URL records the first bytes the client sends: a
+    // TLS handshake record (0x16, version 3.x), so the crypto provider is installed and used.
+    // It then hangs up, which the client reports as a transport error.
+    use std::io::Read;
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("https://{}/v1", listener.local_addr().unwrap());
+    let first_bytes = std::thread::spawn(move || {
+        let (mut stream, _) = listener.accept().unwrap();
+        stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let mut head = [0u8; 3];
+        stream.read_exact(&mut head).map(|()| head).ok()
+    });
+    let client = ChatClient::builder(url).retry(fast_retries(0)).timeout(Duration::from_secs(10)).build().unwrap();
+    let err = client.complete(&request()).unwrap_err();
+    assert!(matches!(err, LlmError::Transport { .. }), "{err}");
+    let head = first_bytes.join().unwrap().expect("the client sent something");
+    assert_eq!((head[0], head[1]), (0x16, 0x03), "a TLS handshake record, got {head:?}");
+}
