@@ -170,7 +170,7 @@ impl ChatClientBuilder {
             return Err(LlmError::Config(format!(
                 "mode `{}` needs an endpoint URL starting with http:// or https:// (e.g. http://127.0.0.1:8000/v1), got {:?}",
                 self.mode.name(),
-                endpoint
+                shown_endpoint(&endpoint)
             )));
         }
         let cassette = match (self.mode, &self.cassette) {
@@ -180,11 +180,7 @@ impl ChatClientBuilder {
             (CassetteMode::Record, Some(path)) => Some(Cassette::record_to(path)?),
         };
         let key = if network { ApiKey::from_env(&self.api_key_env)? } else { None };
-        let url = if endpoint.ends_with("/chat/completions") {
-            endpoint.clone()
-        } else {
-            format!("{endpoint}/chat/completions")
-        };
+        let url = completions_url(&endpoint);
         let agent = network.then(|| {
             // ring, not aws-lc-rs: a pure build with no cmake. rustls 0.23.48 deprecates it for
             // lacking post-quantum key exchange; classic X25519 is what model APIs need today
@@ -206,7 +202,7 @@ impl ChatClientBuilder {
         Ok(ChatClient {
             inner: Arc::new(Inner {
                 url,
-                endpoint,
+                endpoint: shown_endpoint(&endpoint),
                 key,
                 agent,
                 limit,
@@ -259,6 +255,32 @@ enum Sent {
     Timeout,
     Transport(String),
     TooLarge,
+}
+
+/// The chat-completions URL of a base URL (a query string, such as Azure's `api-version`, stays
+/// at the end).
+fn completions_url(endpoint: &str) -> String {
+    let (base, query) = endpoint.split_once('?').map_or((endpoint, None), |(b, q)| (b, Some(q)));
+    let base = base.trim_end_matches('/');
+    let path = if base.ends_with("/chat/completions") { base.to_string() } else { format!("{base}/chat/completions") };
+    match query {
+        Some(query) => format!("{path}?{query}"),
+        None => path,
+    }
+}
+
+/// `endpoint` as it may appear in messages: without user information (`user:secret@`) or a
+/// query string (`?key=...`), where a careless URL could carry a credential.
+pub(crate) fn shown_endpoint(endpoint: &str) -> String {
+    let without_query = endpoint.split(['?', '#']).next().unwrap_or_default();
+    match without_query.split_once("://") {
+        Some((scheme, rest)) => {
+            let (authority, path) = rest.split_once('/').map_or((rest, ""), |(a, p)| (a, p));
+            let host = authority.rsplit_once('@').map_or(authority, |(_, host)| host);
+            if path.is_empty() { format!("{scheme}://{host}") } else { format!("{scheme}://{host}/{path}") }
+        }
+        None => without_query.to_string(),
+    }
 }
 
 /// `Retry-After` in seconds (an HTTP date is not honoured; the back-off applies instead).
@@ -475,6 +497,23 @@ mod tests {
         let waits: Vec<u128> = (0..4).map(|a| policy.backoff(a).as_millis()).collect();
         assert_eq!(waits, vec![100, 200, 350, 350]);
         assert_eq!(policy.backoff(40), Duration::from_millis(350));
+    }
+
+    #[test]
+    fn completions_urls_keep_the_query_at_the_end() {
+        assert_eq!(completions_url("http://h/v1"), "http://h/v1/chat/completions");
+        assert_eq!(completions_url("http://h/v1/chat/completions"), "http://h/v1/chat/completions");
+        assert_eq!(
+            completions_url("https://h/openai/deployments/d?api-version=2024-06-01"),
+            "https://h/openai/deployments/d/chat/completions?api-version=2024-06-01"
+        );
+    }
+
+    #[test]
+    fn shown_endpoints_drop_credentials_and_queries() {
+        assert_eq!(shown_endpoint("https://user:sk-1@api.example/v1?key=sk-2"), "https://api.example/v1");
+        assert_eq!(shown_endpoint("http://127.0.0.1:8000/v1"), "http://127.0.0.1:8000/v1");
+        assert_eq!(shown_endpoint("http://host"), "http://host");
     }
 
     #[test]

@@ -220,8 +220,7 @@ impl NodeSettings {
                 self.model
             ),
             Some(mode) => {
-                let base = self.endpoint.split('?').next().unwrap_or_default();
-                format!("{} `{}` at {base}", mode.name(), self.model)
+                format!("{} `{}` at {}", mode.name(), self.model, crate::client::shown_endpoint(&self.endpoint))
             }
         }
     }

@@ -103,6 +103,18 @@ impl CoarseToFinePlanner {
         let (Some(image), Some(marks)) = (self.global_image.take(), self.global_marks.take()) else {
             return Ok(());
         };
+        let unpaired = self.fine_images.len() + self.fine_marks.len() + self.fine_labels.len();
+        if unpaired > 0 {
+            out.log(
+                LogLevel::Warn,
+                format!(
+                    "{} fine images, {} fine mark sets and {} label images had no partner and are left out",
+                    self.fine_images.len(),
+                    self.fine_marks.len(),
+                    self.fine_labels.len()
+                ),
+            );
+        }
         let global = MarkedView { image, marks, labels: None };
         let name = match &self.planner {
             Planner::Model(_) => crate::coarse_to_fine::planner_name(&self.settings),
