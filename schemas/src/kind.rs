@@ -14,6 +14,8 @@ pub mod type_names {
     pub const STRUCTURED: &str = "cellflow/Structured";
     /// Structured schema of [`crate::OccupancyGridMsg`].
     pub const OCCUPANCY_GRID: &str = "cellflow/OccupancyGrid";
+    /// Structured schema of [`crate::SemanticMap`].
+    pub const SEMANTIC_MAP: &str = "cellflow/SemanticMap";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
