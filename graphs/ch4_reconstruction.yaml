@@ -4,6 +4,8 @@
 # → mesh → object centres and the robot's obstacle map, all written to one folder:
 #   mesh.ply          the semantic mesh (binary PLY with faces, colour and class label)
 #   trajectory.txt    the ESTIMATED camera-to-world poses the map was built with (TUM format)
+#   fragments_report.json   what the fragment pipeline did: per fragment its odometry failures,
+#                           loop closures, pruned edges and pose-graph costs, then the second stage
 #   objects.json      the semantic map: per class, connected instances with centre and extent
 #   obstacle_map.pgm + obstacle_map.yaml   ROS map_server occupancy grid for the robot
 #   obstacle_map_preview.png                the same grid as a picture (black occupied, white free, grey unknown)
@@ -17,7 +19,10 @@
 # without any alignment. A sequence without ground truth starts at the identity (the first
 # camera's frame, y down: set `obstacles.up` to match). Frames whose odometry fails keep the
 # previous pose and are reported; a frame that cannot be read is skipped with a warning.
-# The progress view shows the camera's frames and each stage's messages in and out.
+# The frames go through recon/fragments unchanged (no pixel copy) and wait in recon/tsdf for
+# their poses, which come on fragments.pose once the fragments are registered (paired by time
+# stamp). The progress view shows each node's messages in and out and, for the long stages
+# (odometry, loop closures, pose graphs, fragment pairs, integration), how far they are.
 # The default data (data/cell_small, see its README.md) is a simulated cell
 # (graphs/scenes/cell.yaml: one turn of 100 frames at 160x120, noisy depth, world z up); its
 # classes are listed in objects.classes. Relative paths resolve against this file.
@@ -41,6 +46,7 @@ nodes:
     op: recon/tsdf
     inputs:
       frame: fragments.frame
+      pose: fragments.pose
     # 3/512 m voxels (Open3D's reconstruction system: a 3 m cube at 512³), 0.04 m truncation
     # (the thesis' tsdf_trunc), depth 0.3–3 m.
     params: { voxel: 0.005859375, trunc: 0.04, depth_min: 0.3, depth_max: 3.0 }
@@ -54,8 +60,8 @@ nodes:
     inputs:
       mesh: mesh.mesh
     params:
-      classes: floor,wall,workstation,shelf,cabinet,table,chair,agv
-      skip_classes: floor,wall
+      classes: [floor, wall, workstation, shelf, cabinet, table, chair, agv]
+      skip_classes: [floor, wall]
       gap: 0.05
       min_vertices: 200
   obstacles:
@@ -67,8 +73,9 @@ nodes:
     op: io/write-files
     inputs:
       mesh: mesh.mesh
-      # tsdf.trajectory lists the pose each integrated frame carried: the fragments' estimate.
-      trajectory: tsdf.trajectory
+      # The fragments' estimate, one pose per frame.
+      trajectory: fragments.trajectory
+      fragments_report: fragments.report
       objects: objects.objects
       obstacle_map: obstacles.grid
       obstacle_map_preview: obstacles.image

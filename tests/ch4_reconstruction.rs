@@ -7,7 +7,7 @@
 //!   exactly from `graphs/scenes/cell.yaml`) within stated bounds — a prefix in the default
 //!   (debug) run, the whole sequence at the graph's 3/512 m voxels under `--ignored`;
 //! - with ground-truth poses (`tests/graphs/ok/ch4_ground_truth_poses.yaml`) on a small cell
-//!   this test writes: every output file is there, the mesh lies within millimetres of the true
+//!   this test writes: every output file is there (no trajectory: the poses are the sequence's), the mesh lies within millimetres of the true
 //!   surfaces, objects.json names the scene's objects inside their true boxes (the two chairs
 //!   as two instances) and the obstacle map's free cells are free; and Chamfer <= 3 mm on clean
 //!   frames at 3/512 m voxels (`--ignored`).
@@ -191,7 +191,7 @@ fn ch4_with_ground_truth_poses_maps_a_simulated_cell() {
         ],
     );
     let seconds = started.elapsed().as_secs_f64();
-    for file in ["mesh.ply", "trajectory.txt", "objects.json", "obstacle_map.pgm", "obstacle_map.yaml"] {
+    for file in ["mesh.ply", "objects.json", "obstacle_map.pgm", "obstacle_map.yaml"] {
         assert!(out.path().join(file).is_file(), "{file} missing");
     }
 
@@ -300,9 +300,6 @@ fn ch4_with_ground_truth_poses_maps_a_simulated_cell() {
         }
     }
     assert!(free > 200, "only {free} free cells");
-
-    let trajectory = std::fs::read_to_string(out.path().join("trajectory.txt")).unwrap();
-    assert_eq!(trajectory.lines().count(), 8);
 }
 
 /// Estimated poses on the bundled noisy sequence, measured; bounds = what was measured plus
@@ -370,7 +367,7 @@ fn estimated_poses_on_the_bundled_cell() {
     check_estimated_poses(&[], &FULL_BOUNDS, 1);
 }
 
-/// The cell without sensor noise (the issue's clean-sequence check: ground-truth poses,
+/// The cell without sensor noise (the clean-sequence check: ground-truth poses,
 /// 3/512 m voxels, 20 frames at 320x240 this test writes): `--ignored` as above.
 #[test]
 #[ignore = "full-resolution run; use --release"]
@@ -433,11 +430,12 @@ fn copy_bundled_prefix(dir: &Path, frames: usize) -> Vec<(std::path::PathBuf, st
     pairs
 }
 
-/// Issue 4's bad input through the shipped graph (estimated poses): a corrupt colour file, a
-/// depth PNG of 8 bits, an all-zero depth frame. Each unreadable frame is reported by the camera
-/// naming its file and skipped; the all-zero frame reaches the fragments, whose odometry fails
-/// on it (reported in their log; it keeps the previous pose), and the TSDF, which integrates
-/// nothing from it and leaves it out of trajectory.txt; the run completes with a map.
+/// Bad input through the shipped graph (estimated poses): a corrupt colour file, a depth PNG of
+/// 8 bits, an all-zero depth frame. Each unreadable frame is reported by the camera naming its
+/// file and skipped; the all-zero frame reaches the fragments, whose odometry fails on it
+/// (reported in fragments_report.json; it keeps the previous pose, so trajectory.txt has a pose
+/// for each of the four frames), and the TSDF, which integrates nothing from it; the run
+/// completes with a map.
 #[test]
 fn bad_frames_are_skipped_or_marked_never_a_panic() {
     use cellflow_formats::png as png_codec;
@@ -462,9 +460,13 @@ fn bad_frames_are_skipped_or_marked_never_a_panic() {
     let last = camera.last_error.as_deref().unwrap();
     assert!(last.contains("frame 3 skipped") && last.contains(&files[3].1.display().to_string()), "{last}");
     let tsdf = report.node("tsdf").unwrap();
-    assert_eq!((tsdf.errors, tsdf.messages_in), (0, 4), "{tsdf:?}");
+    assert_eq!((tsdf.errors, tsdf.messages_in), (0, 8), "four frames and their four poses: {tsdf:?}");
     let trajectory = std::fs::read_to_string(out.path().join("trajectory.txt")).unwrap();
-    assert_eq!(trajectory.lines().filter(|l| !l.starts_with('#')).count(), 3, "{trajectory}");
+    assert_eq!(trajectory.lines().filter(|l| !l.starts_with('#')).count(), 4, "{trajectory}");
+    let fragments: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("fragments_report.json")).unwrap()).unwrap();
+    let failures = &fragments["fragments"][0]["odometry_failures"];
+    assert!(failures.as_array().unwrap().contains(&serde_json::json!(4)), "frame 4 has no depth: {fragments}");
     assert!(out.path().join("mesh.ply").is_file());
     // A frame file that is missing altogether: the sequence is refused before anything is
     // replayed, naming the file.

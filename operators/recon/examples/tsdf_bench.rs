@@ -13,9 +13,10 @@
 //!   --json             one JSON object per voxel size instead of the Markdown table
 //! ```
 //!
-//! The room (4 × 4 × 2.6 m, with boxes and spheres) is ray-cast from a camera turning on a
-//! circle at TUM intrinsics; depth, colour and labels are exact (ground-truth poses, no noise).
-//! For the room, mesh accuracy / completeness against the analytic surfaces is printed too.
+//! The room (4 × 4 × 2.6 m, with boxes and cylinders) is ray-cast by `camera::sim` (through
+//! `cellflow-test-support`) from a camera turning on a circle at TUM intrinsics; depth, colour
+//! and labels are exact (ground-truth poses, no noise). For the room, mesh accuracy /
+//! completeness against the true surfaces is printed too.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -27,46 +28,38 @@ use cellflow_formats::intrinsics::read_intrinsics_json;
 use cellflow_formats::tum::{TumFrameData, TumOptions, TumSequence, TumWriter};
 use cellflow_recon::{ColourPixels, DepthPixels, Observation, TsdfOptions, write_ply};
 use cellflow_schemas::Intrinsics;
-use common::{Object, Scene, Shape, VertexGrid, look_at, vertex};
+use cellflow_test_support::{Solid, TestScene, Texture, View, look_at};
+use common::{VertexGrid, vertex};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// TUM depth units per metre.
 const TUM_DEPTH_SCALE: f64 = 5000.0;
 
-fn room() -> Scene {
-    let plane = |point: [f64; 3], normal: [f64; 3], label, colour| Object {
-        shape: Shape::Plane { point: Point3::from(point), normal: Vector3::from(normal) },
-        label,
-        colour,
-    };
-    let cuboid = |min: [f64; 3], max: [f64; 3], label, colour| Object {
-        shape: Shape::Cuboid { min: Point3::from(min), max: Point3::from(max) },
-        label,
-        colour,
-    };
-    Scene {
-        objects: vec![
-            plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 1, [150, 150, 150]),
-            plane([0.0, 0.0, 2.6], [0.0, 0.0, -1.0], 2, [230, 230, 230]),
-            plane([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 3, [200, 180, 160]),
-            plane([4.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 3, [200, 180, 160]),
-            plane([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], 3, [180, 200, 160]),
-            plane([0.0, 4.0, 0.0], [0.0, -1.0, 0.0], 3, [180, 200, 160]),
-            cuboid([0.3, 0.3, 0.0], [1.5, 1.0, 0.9], 10, [120, 60, 30]),
-            cuboid([3.2, 0.5, 0.0], [3.8, 2.5, 1.8], 11, [40, 90, 160]),
-            cuboid([1.0, 3.0, 0.0], [2.0, 3.6, 0.75], 12, [160, 120, 40]),
-            Object {
-                shape: Shape::Sphere { centre: Point3::new(0.9, 0.65, 1.15), radius: 0.25 },
-                label: 13,
-                colour: [200, 30, 30],
-            },
-            Object {
-                shape: Shape::Sphere { centre: Point3::new(2.6, 3.2, 0.4), radius: 0.4 },
-                label: 14,
-                colour: [30, 160, 60],
-            },
-        ],
-    }
+fn room() -> TestScene {
+    let slab = |min: [f64; 3], max: [f64; 3]| Solid::Box { min, max };
+    let cylinder = |centre: [f64; 2], radius: f64, z: [f64; 2]| Solid::Cylinder { centre, radius, z };
+    TestScene::new(Intrinsics::TUM_DEFAULT)
+        .object("floor", 1, [150, 150, 150], Texture::Checker, &[slab([0.0, 0.0, -0.1], [4.0, 4.0, 0.0])])
+        .object("ceiling", 2, [230, 230, 230], Texture::Noise, &[slab([0.0, 0.0, 2.6], [4.0, 4.0, 2.7])])
+        .object(
+            "walls x",
+            3,
+            [200, 180, 160],
+            Texture::Stripes,
+            &[slab([-0.1, 0.0, 0.0], [0.0, 4.0, 2.6]), slab([4.0, 0.0, 0.0], [4.1, 4.0, 2.6])],
+        )
+        .object(
+            "walls y",
+            3,
+            [180, 200, 160],
+            Texture::Stripes,
+            &[slab([0.0, -0.1, 0.0], [4.0, 0.0, 2.6]), slab([0.0, 4.0, 0.0], [4.0, 4.1, 2.6])],
+        )
+        .object("low box", 10, [120, 60, 30], Texture::Noise, &[slab([0.3, 0.3, 0.0], [1.5, 1.0, 0.9])])
+        .object("tall box", 11, [40, 90, 160], Texture::Noise, &[slab([3.2, 0.5, 0.0], [3.8, 2.5, 1.8])])
+        .object("table", 12, [160, 120, 40], Texture::Noise, &[slab([1.0, 3.0, 0.0], [2.0, 3.6, 0.75])])
+        .object("drum on the low box", 13, [200, 30, 30], Texture::Noise, &[cylinder([0.9, 0.65], 0.25, [0.9, 1.4])])
+        .object("drum", 14, [30, 160, 60], Texture::Noise, &[cylinder([2.6, 3.2], 0.4, [0.0, 0.8])])
 }
 
 struct Args {
@@ -142,7 +135,7 @@ fn room_poses(frames: usize) -> Vec<Isometry3<f64>> {
         .collect()
 }
 
-fn write_tum(frames: &[common::Frame], dir: &PathBuf) -> Result<(), String> {
+fn write_tum(frames: &[View], dir: &PathBuf) -> Result<(), String> {
     let mut writer = TumWriter::create(dir).map_err(|e| e.to_string())?;
     for (i, f) in frames.iter().enumerate() {
         let k = f.intrinsics;
@@ -236,8 +229,7 @@ fn main() -> std::process::ExitCode {
         },
         None => {
             let t = Instant::now();
-            let camera = Intrinsics::TUM_DEFAULT;
-            let rendered: Vec<_> = room_poses(args.frames).iter().map(|p| scene.render(camera, *p)).collect();
+            let rendered: Vec<View> = room_poses(args.frames).iter().map(|p| scene.render(p)).collect();
             eprintln!("rendered {} frames of 640x480 in {:.1} s", args.frames, t.elapsed().as_secs_f64());
             if let Some(dir) = &args.write_tum {
                 if let Err(e) = write_tum(&rendered, dir) {
@@ -330,7 +322,7 @@ fn main() -> std::process::ExitCode {
         let (mut accuracy, mut p99, mut completeness) = (f64::NAN, f64::NAN, f64::NAN);
         if !rendered.is_empty() {
             let mut errors: Vec<f64> =
-                mesh.vertices.iter().map(|v| scene.distance(&vertex(v)).abs() * 1000.0).collect();
+                mesh.vertices.iter().map(|v| scene.signed_distance(&vertex(v)).abs() * 1000.0).collect();
             errors.sort_by(f64::total_cmp);
             accuracy = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
             p99 = errors.get(errors.len() * 99 / 100).copied().unwrap_or(f64::NAN);

@@ -9,10 +9,9 @@
 
 use std::collections::HashMap;
 
-use serde::{Deserialize, Serialize};
+use cellflow_schemas::{MeshView, SemanticMap, SemanticObject};
 
-use crate::label_votes::NO_LABEL;
-use crate::mesh::Mesh;
+use crate::integration::NO_LABEL;
 
 /// Options of [`find_objects`].
 #[derive(Clone, Debug, PartialEq)]
@@ -40,9 +39,9 @@ pub struct ClassNames {
 }
 
 impl ClassNames {
-    /// From a comma-separated list (`floor,wall,chair`); blanks are trimmed.
-    pub fn from_list(list: &str) -> ClassNames {
-        ClassNames { names: list.split(',').map(str::trim).filter(|s| !s.is_empty()).map(String::from).collect() }
+    /// From the class names in label order.
+    pub fn new(names: impl IntoIterator<Item = impl Into<String>>) -> ClassNames {
+        ClassNames { names: names.into_iter().map(Into::into).collect() }
     }
 
     /// The class name of `label`: its listed name, else `class_<id>`.
@@ -60,48 +59,23 @@ impl ClassNames {
     }
 }
 
-/// One object instance.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SemanticObject {
-    /// Class id.
-    pub label: u16,
-    pub class: String,
-    /// 0, 1, … within the class, largest instance first.
-    pub instance: u32,
-    /// Mean of the instance's vertices (the thesis' object centre), m.
-    pub centre: [f64; 3],
-    /// Axis-aligned bounds of its vertices, m.
-    pub min: [f64; 3],
-    pub max: [f64; 3],
-    pub vertex_count: usize,
-}
-
-/// The `cellflow/SemanticMap` payload: the objects of a reconstructed scene.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct SemanticMap {
-    pub frame_id: String,
-    pub objects: Vec<SemanticObject>,
-}
-
-/// The schema name of [`SemanticMap`].
-pub const SEMANTIC_MAP_SCHEMA: &str = "cellflow/SemanticMap";
-
 /// The 26 neighbours of a cell.
 fn neighbours() -> impl Iterator<Item = [i32; 3]> {
     (-1..=1).flat_map(|x| (-1..=1).flat_map(move |y| (-1..=1).map(move |z| [x, y, z]))).filter(|d| *d != [0, 0, 0])
 }
 
-/// The object instances of a labelled mesh, ordered by class id, then largest first.
-/// An unlabelled mesh has none.
-pub fn find_objects(mesh: &Mesh, classes: &ClassNames, options: &ObjectsOptions) -> SemanticMap {
+/// The object instances of a labelled mesh, ordered by class id, then largest first, in the
+/// mesh's frame. An unlabelled mesh has none.
+pub fn find_objects(mesh: &MeshView<'_>, classes: &ClassNames, options: &ObjectsOptions) -> SemanticMap {
     let mut objects = Vec::new();
-    let Some(labels) = &mesh.labels else {
-        return SemanticMap { frame_id: String::new(), objects };
+    let frame_id = mesh.frame_id.to_string();
+    let Some(labels) = mesh.label else {
+        return SemanticMap { frame_id, objects };
     };
     let gap = if options.gap.is_finite() && options.gap > 0.0 { options.gap } else { 0.05 };
     // Vertices of each class, in cells.
     let mut by_class: HashMap<u16, HashMap<[i32; 3], Vec<u32>>> = HashMap::new();
-    for (i, (&label, v)) in labels.iter().zip(&mesh.vertices).enumerate() {
+    for (i, (&label, v)) in labels.iter().zip(mesh.xyz).enumerate() {
         if label == NO_LABEL || label == 0 || options.skip.contains(&label) {
             continue;
         }
@@ -143,7 +117,7 @@ pub fn find_objects(mesh: &Mesh, classes: &ClassNames, options: &ObjectsOptions)
             .map(|m| {
                 let (mut sum, mut min, mut max) = ([0.0; 3], [f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
                 for &i in &m {
-                    let v = mesh.vertices[i as usize];
+                    let v = mesh.xyz[i as usize];
                     for k in 0..3 {
                         let c = v[k] as f64;
                         sum[k] += c;
@@ -168,12 +142,13 @@ pub fn find_objects(mesh: &Mesh, classes: &ClassNames, options: &ObjectsOptions)
         }
         objects.extend(instances);
     }
-    SemanticMap { frame_id: String::new(), objects }
+    SemanticMap { frame_id, objects }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Mesh;
 
     /// A grid of vertices (spacing 1 cm) over a box's faces, labelled `label`.
     fn add_box_surface(mesh: &mut Mesh, min: [f32; 3], max: [f32; 3], label: u16) {
@@ -200,7 +175,7 @@ mod tests {
 
     #[test]
     fn two_chairs_are_two_instances_with_their_own_centres() {
-        let classes = ClassNames::from_list("floor, wall, chair, table");
+        let classes = ClassNames::new(["floor", "wall", "chair", "table"]);
         let (floor, chair, table) = (1, classes.label("chair").unwrap(), classes.label("table").unwrap());
         let mut mesh = Mesh::default();
         add_box_surface(&mut mesh, [0.0, 0.0, -0.02], [3.0, 2.0, 0.0], floor);
@@ -211,7 +186,9 @@ mod tests {
         mesh.vertices.push([1.5, 1.5, 0.7]);
         mesh.colours.push([0; 3]);
         mesh.labels.as_mut().unwrap().push(chair);
-        let map = find_objects(&mesh, &classes, &ObjectsOptions { skip: vec![floor], ..Default::default() });
+        let map =
+            find_objects(&mesh.view("world", 0), &classes, &ObjectsOptions { skip: vec![floor], ..Default::default() });
+        assert_eq!(map.frame_id, "world");
         let chairs: Vec<&SemanticObject> = map.objects.iter().filter(|o| o.class == "chair").collect();
         assert_eq!(chairs.len(), 2, "{:?}", map.objects);
         let mut centres: Vec<[f64; 3]> = chairs.iter().map(|o| o.centre).collect();
@@ -228,15 +205,15 @@ mod tests {
 
     #[test]
     fn touching_pieces_join_and_an_unlabelled_mesh_has_no_objects() {
-        let classes = ClassNames::from_list("chair");
+        let classes = ClassNames::new(["chair"]);
         let mut mesh = Mesh::default();
         add_box_surface(&mut mesh, [0.0, 0.0, 0.0], [0.4, 0.4, 0.4], 1);
         add_box_surface(&mut mesh, [0.42, 0.0, 0.0], [0.8, 0.4, 0.4], 1); // 2 cm apart: one instance
-        let map = find_objects(&mesh, &classes, &ObjectsOptions::default());
+        let map = find_objects(&mesh.view("world", 0), &classes, &ObjectsOptions::default());
         assert_eq!(map.objects.len(), 1);
         assert_eq!(map.objects[0].class, "chair");
         assert_eq!(ClassNames::default().name(7), "class_7");
         mesh.labels = None;
-        assert!(find_objects(&mesh, &classes, &ObjectsOptions::default()).objects.is_empty());
+        assert!(find_objects(&mesh.view("world", 0), &classes, &ObjectsOptions::default()).objects.is_empty());
     }
 }

@@ -17,10 +17,8 @@
 //! The grid is ROS map_server's: cell (0, 0) is the lower-left corner at `origin`, rows grow
 //! along the map's y axis; [`OccupancyGrid::pgm_pixels`] gives the PGM image (first row = top).
 
-use cellflow_schemas::{OccupancyGridMsg, type_names};
+use cellflow_schemas::{MeshView, OccupancyGridMsg, type_names};
 use nalgebra::{Point3, Vector3};
-
-use crate::mesh::Mesh;
 
 /// Which world axis points up (the map is the plane normal to it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -196,11 +194,11 @@ fn check(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Resu
 }
 
 /// The floor height: heaviest bin of the area-weighted heights of near-horizontal triangles.
-pub fn detect_floor(mesh: &Mesh, up: UpAxis) -> Option<f64> {
+pub fn detect_floor(mesh: &MeshView<'_>, up: UpAxis) -> Option<f64> {
     let mut bins: std::collections::HashMap<i64, (f64, f64)> = std::collections::HashMap::new();
-    for t in &mesh.triangles {
+    for t in mesh.triangles {
         let p = t.map(|i| {
-            let (a, b, h) = up.split(mesh.vertices[i as usize]);
+            let (a, b, h) = up.split(mesh.xyz[i as usize]);
             Vector3::new(a, b, h)
         });
         let n = (p[1] - p[0]).cross(&(p[2] - p[0]));
@@ -220,7 +218,7 @@ pub fn detect_floor(mesh: &Mesh, up: UpAxis) -> Option<f64> {
 }
 
 /// Builds the robot's obstacle map from `mesh`.
-pub fn obstacle_map(mesh: &Mesh, options: &ObstacleMapOptions) -> Result<OccupancyGrid, ObstacleMapError> {
+pub fn obstacle_map(mesh: &MeshView<'_>, options: &ObstacleMapOptions) -> Result<OccupancyGrid, ObstacleMapError> {
     let o = options;
     check("resolution", o.resolution, o.resolution.is_finite() && o.resolution >= 0.005, "must be at least 5 mm")?;
     check("robot_diameter", o.robot_diameter, o.robot_diameter.is_finite() && o.robot_diameter >= 0.0, "must be >= 0")?;
@@ -243,9 +241,9 @@ pub fn obstacle_map(mesh: &Mesh, options: &ObstacleMapOptions) -> Result<Occupan
     // Samples of the surface: (a, b, height above floor).
     let mut samples = Vec::new();
     let step = 0.5 * o.resolution;
-    for t in &mesh.triangles {
+    for t in mesh.triangles {
         let p = t.map(|i| {
-            let (a, b, h) = o.up.split(mesh.vertices[i as usize]);
+            let (a, b, h) = o.up.split(mesh.xyz[i as usize]);
             Point3::new(a, b, h - floor)
         });
         let longest =
@@ -323,6 +321,7 @@ pub fn obstacle_map(mesh: &Mesh, options: &ObstacleMapOptions) -> Result<Occupan
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Mesh;
 
     /// An axis-aligned box's 12 triangles appended to `mesh`.
     fn add_box(mesh: &mut Mesh, min: [f32; 3], max: [f32; 3]) {
@@ -357,7 +356,8 @@ mod tests {
     fn a_corridor_is_free_for_a_small_robot_and_blocked_for_a_large_one() {
         let mesh = corridor();
         let map = |diameter: f64| {
-            obstacle_map(&mesh, &ObstacleMapOptions { robot_diameter: diameter, ..Default::default() }).unwrap()
+            obstacle_map(&mesh.view("world", 0), &ObstacleMapOptions { robot_diameter: diameter, ..Default::default() })
+                .unwrap()
         };
         let (small, large) = (map(1.0), map(2.0));
         assert!(small.floor_height.abs() < 1e-6, "floor detected at {}", small.floor_height);
@@ -379,13 +379,15 @@ mod tests {
         let mut mesh = corridor();
         // A shelf board at 1.8 m: above a 1.5 m robot, an obstacle for a 2 m tall one.
         add_box(&mut mesh, [3.3, -0.2, 1.8], [3.7, 0.2, 1.85]);
-        let low = obstacle_map(&mesh, &ObstacleMapOptions { robot_diameter: 0.0, ..Default::default() }).unwrap();
+        let low =
+            obstacle_map(&mesh.view("world", 0), &ObstacleMapOptions { robot_diameter: 0.0, ..Default::default() })
+                .unwrap();
         assert_eq!(low.cell_at(3.5, 0.0), Some(Cell::Free), "the board is above a 1.5 m robot");
         let tall = ObstacleMapOptions { robot_diameter: 0.0, robot_height: 2.0, ..Default::default() };
-        assert_eq!(obstacle_map(&mesh, &tall).unwrap().cell_at(3.5, 0.0), Some(Cell::Occupied));
+        assert_eq!(obstacle_map(&mesh.view("world", 0), &tall).unwrap().cell_at(3.5, 0.0), Some(Cell::Occupied));
         // A floor height given 1 m up: the walls' tops are the floor, nothing is in the band.
         let raised = ObstacleMapOptions { floor_height: Some(1.0), ..Default::default() };
-        let map = obstacle_map(&mesh, &raised).unwrap();
+        let map = obstacle_map(&mesh.view("world", 0), &raised).unwrap();
         assert_eq!(map.cell_at(2.0, 1.2), Some(Cell::Free));
         // PGM: the first row is the top of the map.
         let pixels = low.pgm_pixels();
@@ -397,14 +399,20 @@ mod tests {
     fn bad_options_and_empty_meshes_are_errors() {
         let mesh = corridor();
         let bad = ObstacleMapOptions { resolution: 0.0, ..Default::default() };
-        assert!(matches!(obstacle_map(&mesh, &bad), Err(ObstacleMapError::InvalidOption { name: "resolution", .. })));
-        assert_eq!(obstacle_map(&Mesh::default(), &Default::default()), Err(ObstacleMapError::EmptyMesh));
+        assert!(matches!(
+            obstacle_map(&mesh.view("world", 0), &bad),
+            Err(ObstacleMapError::InvalidOption { name: "resolution", .. })
+        ));
+        assert_eq!(
+            obstacle_map(&Mesh::default().view("world", 0), &Default::default()),
+            Err(ObstacleMapError::EmptyMesh)
+        );
         let wall_only = Mesh {
             vertices: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
             colours: vec![[0; 3]; 3],
             labels: None,
             triangles: vec![[0, 1, 2]],
         };
-        assert_eq!(obstacle_map(&wall_only, &Default::default()), Err(ObstacleMapError::NoFloor));
+        assert_eq!(obstacle_map(&wall_only.view("world", 0), &Default::default()), Err(ObstacleMapError::NoFloor));
     }
 }

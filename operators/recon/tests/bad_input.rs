@@ -4,7 +4,9 @@ mod common;
 
 use cellflow_recon::{ColourPixels, DepthPixels, IntegrateError, Observation, ObservationError, Tsdf, TsdfOptions};
 use cellflow_schemas::{Encoding, Intrinsics, RgbdFrame, RgbdFrameView};
-use common::{SMALL_CAMERA, look_at, table_top};
+use cellflow_test_support::look_at;
+use cellflow_test_support::table_top::{SMALL_CAMERA, table_top};
+use common::observation;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 
 fn volume() -> Tsdf {
@@ -17,8 +19,8 @@ fn pose() -> Isometry3<f64> {
 
 #[test]
 fn intrinsics_not_matching_the_image_size_are_refused() {
-    let frame = table_top().render(SMALL_CAMERA, pose());
-    let mut obs = frame.observation(true);
+    let frame = table_top().render(&pose());
+    let mut obs = observation(&frame, true);
     obs.intrinsics = Intrinsics { width: 640, height: 480, ..SMALL_CAMERA };
     let mut tsdf = volume();
     let err = tsdf.integrate(&obs).unwrap_err();
@@ -34,13 +36,13 @@ fn intrinsics_not_matching_the_image_size_are_refused() {
 
     // A colour or label image of another size than the depth.
     let short = vec![[0u8; 3]; 10];
-    let obs = Observation { colour: Some(ColourPixels::Rgb8(&short)), ..frame.observation(false) };
+    let obs = Observation { colour: Some(ColourPixels::Rgb8(&short)), ..observation(&frame, false) };
     assert!(matches!(
         tsdf.integrate(&obs),
         Err(IntegrateError::Observation(ObservationError::WrongSize { image: "colour", .. }))
     ));
     let labels = vec![1u16; 7];
-    let obs = Observation { labels: Some(&labels), ..frame.observation(false) };
+    let obs = Observation { labels: Some(&labels), ..observation(&frame, false) };
     assert!(matches!(
         tsdf.integrate(&obs),
         Err(IntegrateError::Observation(ObservationError::WrongSize { image: "labels", .. }))
@@ -49,46 +51,46 @@ fn intrinsics_not_matching_the_image_size_are_refused() {
 
 #[test]
 fn unusable_cameras_scales_and_poses_are_refused() {
-    let frame = table_top().render(SMALL_CAMERA, pose());
+    let frame = table_top().render(&pose());
     let mut tsdf = volume();
-    let obs = Observation { intrinsics: Intrinsics { fx: 0.0, ..SMALL_CAMERA }, ..frame.observation(false) };
+    let obs = Observation { intrinsics: Intrinsics { fx: 0.0, ..SMALL_CAMERA }, ..observation(&frame, false) };
     assert!(matches!(tsdf.integrate(&obs), Err(IntegrateError::Observation(ObservationError::BadIntrinsics(_)))));
-    let obs = Observation { intrinsics: Intrinsics { cx: f64::NAN, ..SMALL_CAMERA }, ..frame.observation(false) };
+    let obs = Observation { intrinsics: Intrinsics { cx: f64::NAN, ..SMALL_CAMERA }, ..observation(&frame, false) };
     assert!(matches!(tsdf.integrate(&obs), Err(IntegrateError::Observation(ObservationError::BadIntrinsics(_)))));
 
     let raw = vec![1000u16; frame.depth.len()];
     for scale in [0.0, -5.0, f64::INFINITY, f64::NAN] {
         let obs = Observation {
             depth: DepthPixels::Units { pixels: &raw, units_per_metre: scale },
-            ..frame.observation(false)
+            ..observation(&frame, false)
         };
         assert!(matches!(tsdf.integrate(&obs), Err(IntegrateError::Observation(ObservationError::BadDepthScale(_)))));
     }
 
     let nan_pose = Isometry3::from_parts(Translation3::new(f64::NAN, 0.0, 0.0), UnitQuaternion::identity());
-    let obs = Observation { world_from_camera: nan_pose, ..frame.observation(false) };
+    let obs = Observation { world_from_camera: nan_pose, ..observation(&frame, false) };
     assert!(matches!(tsdf.integrate(&obs), Err(IntegrateError::Observation(ObservationError::BadPose))));
     assert_eq!(tsdf.block_count(), 0);
 }
 
 #[test]
 fn an_all_zero_or_all_nan_depth_frame_adds_nothing() {
-    let frame = table_top().render(SMALL_CAMERA, pose());
+    let frame = table_top().render(&pose());
     let mut tsdf = volume();
     for value in [0.0f32, f32::NAN, f32::INFINITY, -1.0, 5.0] {
         let depth = vec![value; frame.depth.len()];
-        let obs = Observation { depth: DepthPixels::Metres(&depth), ..frame.observation(true) };
+        let obs = Observation { depth: DepthPixels::Metres(&depth), ..observation(&frame, true) };
         let err = tsdf.integrate(&obs).unwrap_err();
         assert!(matches!(err, IntegrateError::NoValidDepth { .. }), "{value}: {err}");
     }
     assert_eq!(tsdf.block_count(), 0);
     // The volume still works afterwards.
-    assert!(tsdf.integrate(&frame.observation(true)).unwrap().valid_pixels > 0);
+    assert!(tsdf.integrate(&observation(&frame, true)).unwrap().valid_pixels > 0);
 }
 
 #[test]
 fn nan_pixels_are_skipped_and_never_reach_a_voxel() {
-    let frame = table_top().render(SMALL_CAMERA, pose());
+    let frame = table_top().render(&pose());
     let mut depth = frame.depth.clone();
     for (i, d) in depth.iter_mut().enumerate() {
         if i % 3 == 0 {
@@ -98,7 +100,7 @@ fn nan_pixels_are_skipped_and_never_reach_a_voxel() {
         }
     }
     let mut tsdf = volume();
-    let obs = Observation { depth: DepthPixels::Metres(&depth), ..frame.observation(true) };
+    let obs = Observation { depth: DepthPixels::Metres(&depth), ..observation(&frame, true) };
     let stats = tsdf.integrate(&obs).unwrap();
     let usable =
         frame.depth.iter().enumerate().filter(|(i, d)| i % 3 != 0 && i % 7 != 0 && **d > 0.1 && **d < 2.0).count();
@@ -126,7 +128,7 @@ fn bad_options_are_refused_with_their_name() {
 
 #[test]
 fn a_depth16_rgbd_frame_message_integrates_like_metres() {
-    let frame = table_top().render(SMALL_CAMERA, pose());
+    let frame = table_top().render(&pose());
     let raw: Vec<u16> = frame.depth.iter().map(|d| (d * 5000.0).round() as u16).collect();
     let message = RgbdFrame::new(SMALL_CAMERA, Encoding::Rgb8, Encoding::Depth16, 5000.0)
         .with_labels()
@@ -145,7 +147,7 @@ fn a_depth16_rgbd_frame_message_integrates_like_metres() {
 
     let metres: Vec<f32> = raw.iter().map(|&r| (r as f64 / 5000.0) as f32).collect();
     let mut direct = volume();
-    direct.integrate(&Observation { depth: DepthPixels::Metres(&metres), ..frame.observation(true) }).unwrap();
+    direct.integrate(&Observation { depth: DepthPixels::Metres(&metres), ..observation(&frame, true) }).unwrap();
     assert_eq!(from_message.block_count(), direct.block_count());
     let a: Vec<_> = from_message.voxels().collect();
     let b: Vec<_> = direct.voxels().collect();

@@ -15,7 +15,7 @@ use cellflow_api::harness::RecordingEmitter;
 use cellflow_api::schemas::{Encoding, PoseView, RgbdFrame};
 use cellflow_api::{InitContext, Input, MessageBuf, Operator};
 use cellflow_formats::tum::{TumOptions, TumSequence};
-use cellflow_recon::FragmentsOperator;
+use cellflow_recon::ops::fragments::FragmentsOperator;
 use nalgebra::Isometry3;
 
 fn sequence_root() -> PathBuf {

@@ -4,7 +4,9 @@
 mod common;
 
 use cellflow_recon::TsdfOptions;
-use common::{SMALL_CAMERA, look_at, table_top};
+use cellflow_test_support::look_at;
+use cellflow_test_support::table_top::{SMALL_CAMERA, table_top};
+use common::observation;
 use nalgebra::{Point3, Vector3};
 
 const VOXEL: f64 = 0.01;
@@ -36,8 +38,8 @@ fn sparse_voxels_equal_a_dense_uniform_volume_with_the_same_convention() {
     let mut dense = vec![Reference::default(); N * N * N];
     let k = SMALL_CAMERA;
     for pose in &poses {
-        let frame = scene.render(k, *pose);
-        tsdf.integrate(&frame.observation(false)).unwrap();
+        let frame = scene.render(pose);
+        tsdf.integrate(&observation(&frame, false)).unwrap();
         // The module docs' formulas, in f32 like Open3D, with the point computed in f64.
         let camera_from_world = pose.inverse();
         for (i, cell) in dense.iter_mut().enumerate() {

@@ -1,5 +1,4 @@
-//! Voxel values against Open3D 0.19's legacy `UniformTSDFVolume` on the same frames (issue 4
-//! item 9).
+//! Voxel values against Open3D 0.19's legacy `UniformTSDFVolume` on the same frames.
 //!
 //! The fixture in `tests/fixtures/open3d_uniform/` is **Open3D's output**, written by
 //! `tools/open3d_tsdf/make_uniform_fixture.py` (run it with the Open3D 0.19 venv to regenerate;

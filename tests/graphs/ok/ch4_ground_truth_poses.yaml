@@ -1,6 +1,7 @@
 # graphs/ch4_reconstruction.yaml with the ground-truth poses instead of estimated ones: no
 # fragments node, the TSDF integrates camera.rgbd with the pose the sequence's groundtruth.txt
-# gives each frame (frames without one are skipped with a warning). The reference map that
+# gives each frame (frames without one are skipped with a warning); the poses are the
+# sequence's own, so there is no trajectory.txt. The reference map that
 # estimated poses are measured against (tests/ch4_reconstruction.rs: Chamfer <= 3 mm on clean
 # frames at 3/512 m voxels). Relative paths resolve against this file.
 #
@@ -27,8 +28,8 @@ nodes:
     inputs:
       mesh: mesh.mesh
     params:
-      classes: floor,wall,workstation,shelf,cabinet,table,chair,agv
-      skip_classes: floor,wall
+      classes: [floor, wall, workstation, shelf, cabinet, table, chair, agv]
+      skip_classes: [floor, wall]
       gap: 0.05
       min_vertices: 200
   obstacles:
@@ -40,8 +41,6 @@ nodes:
     op: io/write-files
     inputs:
       mesh: mesh.mesh
-      # tsdf.trajectory lists the pose each integrated frame carried: here the ground truth.
-      trajectory: tsdf.trajectory
       objects: objects.objects
       obstacle_map: obstacles.grid
       obstacle_map_preview: obstacles.image

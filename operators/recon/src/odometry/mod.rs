@@ -8,11 +8,11 @@
 //! - [`estimate_motion`]: `target_from_source`, with an [`OdometryResult`] that says how well it
 //!   fits (fitness, residuals, convergence) and, when it cannot be trusted, why
 //!   ([`OdometryFailure`]).
-//! - [`OdometryOperator`] (`operator.rs`): `recon/odometry`.
+//! - [`OdometryStatus`] (`status.rs`): the per-frame report `recon/odometry` sends.
 
 mod hybrid_term;
-mod operator;
 mod pyramid;
+mod status;
 
 use nalgebra::{Isometry3, SymmetricEigen};
 
@@ -21,7 +21,7 @@ use crate::se3::exp_twist;
 use hybrid_term::normal_equations;
 use pyramid::Pyramid;
 
-pub use operator::{OdometryOperator, OdometryStatus, schema_names};
+pub use status::{OdometryStatus, schema_names};
 
 /// Settings of [`estimate_motion`]; defaults are Open3D's `OdometryOption`.
 #[derive(Clone, Debug, PartialEq)]

@@ -3,7 +3,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 use super::*;
-use crate::test_scene::{DEPTH_SCALE, Noise, View, camera, render, sweep};
+use crate::test_views::{DEPTH_SCALE, View, camera, render, render_noisy, sweep};
 
 fn frame(view: &View) -> OdometryFrame {
     OdometryFrame::new(&view.observation(), &OdometryOptions::default()).expect("valid frame")
@@ -40,15 +40,13 @@ fn recovers_a_known_motion_within_a_millimetre_and_a_tenth_of_a_degree() {
 fn a_noisy_sequence_stays_within_a_centimetre_of_ground_truth() {
     let k = camera(160, 120);
     let truth = sweep(10);
-    let mut noise = Noise(7);
     let options = OdometryOptions::default();
     let mut world_from_camera = truth[0];
     let mut previous: Option<OdometryFrame> = None;
     let mut squared = 0.0;
     let mut worst_rotation: f64 = 0.0;
-    for pose in &truth {
-        let mut view = render(k, pose);
-        noise.degrade(&mut view);
+    for (i, pose) in truth.iter().enumerate() {
+        let view = render_noisy(k, pose, 7, i as u64);
         let current = frame(&view);
         if let Some(target) = &previous {
             let result = estimate_motion(&current, target, &Isometry3::identity(), &options).expect("same cameras");
@@ -274,18 +272,17 @@ fn the_inverse_check_catches_the_one_way_local_minimum_of_the_slide_sequence() {
 /// turn, 3.6° a frame, sensor noise on), rendered by camera/sim.
 #[test]
 fn both_directions_agree_on_simulated_cell_pairs() {
-    use cellflow_camera::sim::Scene;
-    let mut scene = Scene::load(&repo_data("../scenes/cell.yaml")).unwrap().with_image_size(160, 120);
-    scene.frames = 100;
-    let poses = scene.trajectory();
+    use cellflow_test_support::TestScene;
+    let scene = TestScene::load(&repo_data("../scenes/cell.yaml")).unwrap().with_image_size(160, 120);
+    let poses = scene.trajectory(100);
     let options = OdometryOptions::default();
     for i in [0, 73] {
         let [older, newer] = [i, i + 1].map(|j| {
-            let f = scene.frame(j, &poses[j]);
+            let f = scene.render_noisy(j as u64, &poses[j]);
             RecordedFrame {
-                intrinsics: scene.intrinsics,
-                colour: f.colour.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-                depth: f.depth,
+                intrinsics: scene.intrinsics(),
+                depth: f.depth16(DEPTH_SCALE),
+                colour: f.colour,
                 world_from_camera: f.world_from_camera,
             }
             .odometry_frame()

@@ -196,7 +196,7 @@ mod tests {
     use super::*;
     use crate::registration::test_clouds::{room_cloud, view_cloud};
     use crate::registration::{PointSet, fpfh};
-    use crate::test_scene::Noise;
+    use cellflow_test_support::Rng as Noise;
     use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
     /// The matcher this module replaces: the test oracle.
@@ -367,7 +367,7 @@ mod tests {
     #[test]
     #[ignore = "timing, for docs/benchmarks.md"]
     fn feature_match_timing() {
-        use crate::test_scene::{camera, render};
+        use crate::test_views::{camera, render};
         let cloud_of = |pose: &Isometry3<f64>, voxel: f64| {
             let view = render(camera(640, 480), pose);
             let full = PointSet::from_observation(&view.observation(), 0.3, 3.0).unwrap();

@@ -351,7 +351,7 @@ mod tests {
     use super::*;
     use crate::registration::test_clouds::{room_cloud, view_cloud};
     use crate::registration::{DEFAULT_VOXEL, RansacOptions, fpfh, ransac_global_registration};
-    use crate::test_scene::Noise;
+    use cellflow_test_support::Rng as Noise;
 
     /// Translation (m) and rotation (degrees) between two transforms.
     fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {

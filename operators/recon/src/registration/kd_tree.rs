@@ -207,7 +207,7 @@ fn split(entries: &mut [([f64; 3], u32)], node: usize, nodes: &mut Vec<Split>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_scene::Noise;
+    use cellflow_test_support::Rng as Noise;
 
     /// The `k` nearest within `radius` by a stable sort of the whole cloud: equal distances
     /// stay in index order.
@@ -348,7 +348,7 @@ mod tests {
             ColouredIcpOptions, DEFAULT_MAX_CORRESPONDENCE, DEFAULT_VOXEL, IcpOptions, PointSet, coloured_icp,
             point_to_plane_icp,
         };
-        use crate::test_scene::{camera, render};
+        use crate::test_views::{camera, render};
         use nalgebra::{Isometry3, Translation3, UnitQuaternion};
         use std::time::{Duration, Instant};
 

@@ -145,7 +145,7 @@ impl PointSet {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_scene::{camera, render};
+    use crate::test_views::{camera, render};
 
     #[test]
     fn floor_normals_point_up_towards_the_camera_and_downsampling_thins() {

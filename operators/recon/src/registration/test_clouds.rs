@@ -3,7 +3,7 @@
 use nalgebra::{Isometry3, Point3};
 
 use super::PointSet;
-use crate::test_scene::{camera, render};
+use crate::test_views::{camera, render};
 
 /// The cloud seen by a 160×120 camera at `world_from_camera`, in that camera's frame,
 /// downsampled to `voxel`, with normals (radius 2 × voxel, 30 neighbours, facing the camera).

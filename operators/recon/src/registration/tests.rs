@@ -155,7 +155,7 @@ fn bad_inputs_are_errors_not_panics() {
 #[test]
 #[ignore = "timing, for docs/benchmarks.md"]
 fn registration_timing_640x480_at_5cm() {
-    use crate::test_scene::{camera, render};
+    use crate::test_views::{camera, render};
     let cloud_of = |pose: &Isometry3<f64>| {
         let view = render(camera(640, 480), pose);
         let start = std::time::Instant::now();

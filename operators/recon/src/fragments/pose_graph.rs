@@ -155,8 +155,9 @@ impl PoseGraph {
             .sum()
     }
 
-    /// Levenberg–Marquardt with the line process; returns the final cost.
-    fn run(&mut self, options: &PoseGraphOptions, mu: f64) -> (f64, f64, usize) {
+    /// Levenberg–Marquardt with the line process; returns the initial and final cost and the
+    /// iterations. `iteration()` is called after each one.
+    fn run(&mut self, options: &PoseGraphOptions, mu: f64, iteration: &mut dyn FnMut()) -> (f64, f64, usize) {
         let n = self.nodes.len();
         let initial = self.cost(&self.nodes, mu);
         if n < 2 || self.edges.is_empty() {
@@ -169,6 +170,7 @@ impl PoseGraph {
         let h_step = 1e-6;
         for _ in 0..options.max_iterations {
             iterations += 1;
+            iteration();
             let mut h = vec![0.0; unknowns * unknowns];
             let mut b = vec![0.0; unknowns];
             for e in &self.edges {
@@ -260,9 +262,27 @@ impl PoseGraph {
     /// Optimises the node poses, prunes the uncertain edges the line process switched off and
     /// optimises again (Open3D's two passes).
     pub fn optimise(&mut self, options: &PoseGraphOptions) -> Result<PoseGraphReport, PoseGraphError> {
+        self.optimise_with_progress(options, &mut |_, _| {})
+    }
+
+    /// [`PoseGraph::optimise`], calling `progress(done, total)` after each Levenberg–Marquardt
+    /// iteration: `total` is the most both passes may take, and the last call has
+    /// `done == total`, however early the passes converged.
+    pub fn optimise_with_progress(
+        &mut self,
+        options: &PoseGraphOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<PoseGraphReport, PoseGraphError> {
         self.check()?;
+        let total = 2 * options.max_iterations;
+        let mut done = 0;
+        progress(0, total);
+        let mut step = || {
+            done += 1;
+            progress(done.min(total), total);
+        };
         let mu = self.line_process_weight(options);
-        let (initial_cost, _, first) = self.run(options, mu);
+        let (initial_cost, _, first) = self.run(options, mu, &mut step);
         let mut pruned = Vec::new();
         self.edges.retain(|e| {
             let keep = !e.uncertain || e.confidence >= options.edge_prune_threshold;
@@ -272,7 +292,8 @@ impl PoseGraph {
             keep
         });
         let mu = self.line_process_weight(options);
-        let (_, final_cost, second) = self.run(options, mu);
+        let (_, final_cost, second) = self.run(options, mu, &mut step);
+        progress(total, total);
         Ok(PoseGraphReport { initial_cost, final_cost, iterations: first + second, pruned })
     }
 }

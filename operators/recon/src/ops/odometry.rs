@@ -4,11 +4,9 @@
 //! ([`track_motion`] with the previous frame as target: from the last estimated motion —
 //! constant velocity — and then from the identity) and sent on:
 //!
-//! - `frame`: the same frame with `world_from_camera` set to the estimate. The message format
-//!   has no in-place pose update, so the pixels are copied once into the new message (about
-//!   1.5 MB per 640×480 frame, well under a millisecond); the ground-truth pose the input
-//!   carried is not in it (the camera's own output still has it).
-//! - `pose`: `cellflow/Pose` `world` ← camera, stamped like the frame.
+//! - `frame`: the input frame itself, unchanged (the same buffer, no pixel copy);
+//! - `pose`: the estimate, a `cellflow/Pose` `world` ← camera stamped like the frame (a
+//!   consumer pairs the two by time stamp, as `recon/tsdf` does);
 //! - `status`: a `cellflow/OdometryStatus` ([`OdometryStatus`]) per frame.
 //!
 //! The first frame defines the world frame (its pose is the identity), or with
@@ -17,44 +15,19 @@
 //! warning, and the frame still goes on; a frame without any depth in range is not used as the
 //! next target (the next frame is aligned to the last frame that had depth).
 
-use cellflow_api::schemas::{Pose, RgbdFrame, RgbdFrameView, Structured, type_names};
+use cellflow_api::schemas::{Pose, RgbdFrameView, Structured, type_names};
 use cellflow_api::{
-    InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
-    ParamType, Params, PortSpec, PortType,
+    InitContext, Input, ListLen, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError,
+    ParamSpec, ParamType, Params, PortSpec, PortType,
 };
 use nalgebra::Isometry3;
-use serde::{Deserialize, Serialize};
 
-use super::{OdometryFrame, OdometryOptions, OdometryResult, track_motion};
 use crate::Observation;
-
-/// Schema names of this module's structured messages.
-pub mod schema_names {
-    pub const ODOMETRY_STATUS: &str = "cellflow/OdometryStatus";
-}
-
-/// The JSON payload of `cellflow/OdometryStatus`: how the estimate of one frame went.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct OdometryStatus {
-    /// The frame's index in its sequence.
-    pub frame: u64,
-    /// False when the estimate failed and the previous pose was kept.
-    pub ok: bool,
-    /// Fraction of valid depth pixels with a correspondence (1 for the first frame).
-    pub fitness: f64,
-    /// RMS geometric residual (m) at the estimate.
-    pub depth_rmse: f64,
-    pub intensity_rmse: f64,
-    pub converged: bool,
-    pub iterations: usize,
-    /// Why the estimate failed, in words; absent on success.
-    pub failure: Option<String>,
-}
+use crate::odometry::{OdometryFrame, OdometryOptions, OdometryStatus, schema_names, track_motion};
 
 pub struct OdometryOperator {
     options: OdometryOptions,
     init_from_ground_truth: bool,
-    node: String,
     /// The last frame with depth, and its pose in the world.
     previous: Option<(OdometryFrame, Isometry3<f64>)>,
     /// The pose given to the last frame (kept by a failure).
@@ -77,13 +50,30 @@ fn or_default<T>(value: Result<T, ParamError>, default: T) -> Result<T, ParamErr
     }
 }
 
-/// "20,10,5" → [20, 10, 5].
-fn parse_iterations(text: &str) -> Result<Vec<usize>, ParamError> {
-    text.split(',').map(|s| s.trim().parse::<usize>()).collect::<Result<Vec<_>, _>>().map_err(|e| ParamError::Invalid {
-        name: "iterations".into(),
-        reason: format!("`{text}` is not a comma-separated list of counts: {e}"),
-    })
+/// Gauss–Newton iterations per level from the `iterations` list: whole numbers of at least 1.
+fn iterations(params: &Params, default: &[usize]) -> Result<Vec<usize>, ParamError> {
+    let values = match params.f64_list("iterations") {
+        Err(ParamError::Missing(_)) => return Ok(default.to_vec()),
+        other => other?,
+    };
+    values
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            if v.fract() == 0.0 && (1.0..=MAX_ITERATIONS).contains(&v) {
+                Ok(v as usize)
+            } else {
+                Err(ParamError::Invalid {
+                    name: "iterations".into(),
+                    reason: format!("element {i} is {v}, not a whole number of iterations from 1 to {MAX_ITERATIONS}"),
+                })
+            }
+        })
+        .collect()
 }
+
+/// The most Gauss–Newton iterations one pyramid level may take.
+const MAX_ITERATIONS: f64 = 1000.0;
 
 impl Operator for OdometryOperator {
     fn spec() -> OperatorSpec {
@@ -97,9 +87,13 @@ impl Operator for OdometryOperator {
         .output(PortSpec::new(
             "frame",
             PortType::Named(type_names::RGBD_FRAME),
-            "the input frame with world_from_camera = the estimated pose (pixels copied once)",
+            "the input frame, unchanged (the same buffer); its estimated pose is on `pose`",
         ))
-        .output(PortSpec::new("pose", PortType::Named(type_names::POSE), "world_from_camera estimate"))
+        .output(PortSpec::new(
+            "pose",
+            PortType::Named(type_names::POSE),
+            "world_from_camera estimate, stamped like the frame",
+        ))
         .output(PortSpec::new(
             "status",
             PortType::Named(schema_names::ODOMETRY_STATUS),
@@ -107,9 +101,9 @@ impl Operator for OdometryOperator {
         ))
         .param(ParamSpec::with_default(
             "iterations",
-            ParamType::String,
-            "20,10,5",
-            "Gauss-Newton iterations per pyramid level, coarsest first (the count of entries = levels)",
+            ParamType::FloatList { len: ListLen::between(1, 8), min: Some(1.0), max: Some(MAX_ITERATIONS) },
+            d.iterations.iter().map(|&n| n as f64).collect::<Vec<f64>>(),
+            "Gauss-Newton iterations per pyramid level, coarsest first, whole numbers (the count of entries = levels), e.g. [20, 10, 5]",
         ))
         .param(ParamSpec::with_default("depth_min", float(0.0), d.depth_min, "depth below this is ignored (m)"))
         .param(ParamSpec::with_default("depth_max", float(0.0), d.depth_max, "depth at or beyond this is ignored (m)"))
@@ -133,12 +127,9 @@ impl Operator for OdometryOperator {
         ))
     }
 
-    fn new(params: &Params, ctx: &InitContext) -> Result<OdometryOperator, OperatorError> {
+    fn new(params: &Params, _ctx: &InitContext) -> Result<OdometryOperator, OperatorError> {
         let d = OdometryOptions::default();
-        let iterations = match params.str("iterations") {
-            Err(ParamError::Missing(_)) => d.iterations.clone(),
-            other => parse_iterations(other?)?,
-        };
+        let iterations = iterations(params, &d.iterations)?;
         let options = OdometryOptions {
             iterations,
             depth_min: or_default(params.f64("depth_min"), d.depth_min)?,
@@ -151,7 +142,6 @@ impl Operator for OdometryOperator {
         Ok(OdometryOperator {
             options,
             init_from_ground_truth: or_default(params.bool("init_from_ground_truth"), true)?,
-            node: ctx.node_id.clone(),
             previous: None,
             last_pose: None,
             velocity: None,
@@ -172,7 +162,7 @@ impl Operator for OdometryOperator {
                     .map_err(|e| OperatorError::BadInput(format!("frame {} ({}): {e}", view.index, view.frame_id)))?;
                 self.velocity = result.is_success().then_some(result.target_from_source);
                 let pose = if result.is_success() { world_from_target * result.target_from_source } else { last_pose };
-                (pose, status_of(view.index, &result))
+                (pose, OdometryStatus::of(view.index, &result))
             }
             _ => {
                 // The first frame (or the first with depth): it defines the world frame.
@@ -181,17 +171,7 @@ impl Operator for OdometryOperator {
                     (None, Some(truth)) if self.init_from_ground_truth => truth,
                     _ => Isometry3::identity(),
                 };
-                let status = OdometryStatus {
-                    frame: view.index,
-                    ok: current.valid_depth_pixels() > 0,
-                    fitness: 1.0,
-                    depth_rmse: 0.0,
-                    intensity_rmse: 0.0,
-                    converged: true,
-                    iterations: 0,
-                    failure: (current.valid_depth_pixels() == 0).then(|| "the frame has no depth in range".to_string()),
-                };
-                (pose, status)
+                (pose, OdometryStatus::first(view.index, current.valid_depth_pixels() > 0))
             }
         };
         if let Some(reason) = &status.failure {
@@ -199,8 +179,8 @@ impl Operator for OdometryOperator {
             out.log(
                 LogLevel::Warn,
                 format!(
-                    "{}: frame {} ({}): odometry failed, keeping the previous pose: {reason}",
-                    self.node, view.index, view.frame_id
+                    "frame {} ({}): odometry failed, keeping the previous pose: {reason}",
+                    view.index, view.frame_id
                 ),
             );
         }
@@ -209,17 +189,7 @@ impl Operator for OdometryOperator {
             self.previous = Some((current, pose));
         }
 
-        let mut builder =
-            RgbdFrame::new(view.intrinsics, view.colour.encoding(), view.depth.encoding(), view.depth.depth_scale())
-                .world_from_camera(Some(pose))
-                .index(view.index)
-                .frame_id(view.frame_id)
-                .timestamp_ns(view.timestamp_ns);
-        if view.labels.is_some() {
-            builder = builder.with_labels();
-        }
-        let rebuilt = builder.build_from(view.colour.bytes(), view.depth.bytes(), view.labels.map(|l| l.bytes()))?;
-        out.send("frame", rebuilt)?;
+        out.send("frame", input.message.clone())?;
         let pose_message = Pose {
             frame_from_child: pose,
             frame_id: "world".into(),
@@ -233,45 +203,33 @@ impl Operator for OdometryOperator {
 
     fn on_stop(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         if self.failures > 0 {
-            out.log(LogLevel::Warn, format!("{}: odometry failed on {} frames", self.node, self.failures));
+            out.log(LogLevel::Warn, format!("odometry failed on {} frames", self.failures));
         }
         Ok(())
-    }
-}
-
-fn status_of(frame: u64, result: &OdometryResult) -> OdometryStatus {
-    OdometryStatus {
-        frame,
-        ok: result.is_success(),
-        fitness: result.fitness,
-        depth_rmse: result.depth_rmse,
-        intensity_rmse: result.intensity_rmse,
-        converged: result.converged,
-        iterations: result.iterations,
-        failure: result.failure.as_ref().map(|f| f.to_string()),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_api::schemas::{Encoding, MessageBuf, PoseView, StructuredView};
+    use cellflow_api::schemas::{Encoding, MessageBuf, PoseView, RgbdFrame, StructuredView};
+    use cellflow_test_support::room::{self, DEPTH_SCALE, sweep};
 
     use super::*;
-    use crate::test_scene::{DEPTH_SCALE, camera, render, sweep};
 
     fn message(index: u64, pose: &Isometry3<f64>, blank_depth: bool) -> MessageBuf {
-        let k = camera(160, 120);
-        let mut view = render(k, pose);
+        let k = room::camera(160, 120);
+        let view = room::scene(k).render(pose);
+        let mut depth = view.depth16(DEPTH_SCALE);
         if blank_depth {
-            view.depth.iter_mut().for_each(|d| *d = 0);
+            depth.iter_mut().for_each(|d| *d = 0);
         }
         RgbdFrame::new(k, Encoding::Rgb8, Encoding::Depth16, DEPTH_SCALE)
             .world_from_camera(Some(*pose))
             .index(index)
             .frame_id(format!("f{index}"))
             .timestamp_ns(index * 33_000_000)
-            .build_from(bytemuck::cast_slice(&view.colour), bytemuck::cast_slice(&view.depth), None)
+            .build_from(bytemuck::cast_slice(&view.colour), bytemuck::cast_slice(&depth), None)
             .unwrap()
     }
 
@@ -310,12 +268,14 @@ mod tests {
         assert!(status[0].ok && status[1].ok && status[3].ok, "{status:?}");
         assert!(!status[2].ok && status[2].failure.as_deref().unwrap().contains("no depth"), "{status:?}");
         assert!(rec.log_lines().iter().any(|l| l.contains("frame 2 (f2)") && l.contains("keeping the previous pose")));
-        // The frames carry the estimate.
-        let out: Vec<RgbdFrameView> = rec.sent_on(0).map(|m| RgbdFrameView::parse(m).unwrap()).collect();
+        // The frames go on unchanged (the same buffers); the poses are stamped like them.
+        let out: Vec<&MessageBuf> = rec.sent_on(0).collect();
         assert_eq!(out.len(), 4);
-        assert_eq!(out[3].world_from_camera, Some(poses[3]));
-        assert_eq!(out[3].depth.bytes(), RgbdFrameView::parse(&frames[3]).unwrap().depth.bytes());
-        assert_eq!((out[3].index, out[3].frame_id, out[3].timestamp_ns), (3, "f3", 99_000_000));
+        for (sent, original) in out.iter().zip(&frames) {
+            assert_eq!(sent.as_ptr(), original.as_ptr(), "no pixel copy");
+        }
+        let stamps: Vec<u64> = rec.sent_on(1).map(|m| PoseView::parse(m).unwrap().timestamp_ns).collect();
+        assert_eq!(stamps, vec![0, 33_000_000, 66_000_000, 99_000_000]);
     }
 
     #[test]
@@ -328,11 +288,22 @@ mod tests {
     }
 
     #[test]
-    fn bad_iteration_lists_are_parameter_errors() {
-        for text in ["20,ten,5", ""] {
-            let params = OdometryOperator::spec().default_params().with("iterations", text);
+    fn iteration_lists_must_be_whole_numbers_and_give_the_levels() {
+        for bad in [vec![20.0, 10.5, 5.0], vec![20.0, 0.0], vec![]] {
+            let params = OdometryOperator::spec().default_params().with("iterations", bad.clone());
             let err = OdometryOperator::new(&params, &InitContext::new("odo")).err().expect("refused");
-            assert!(err.to_string().contains("iterations"), "{err}");
+            assert!(err.to_string().contains("iterations"), "{bad:?}: {err}");
         }
+        let params = OdometryOperator::spec().default_params().with("iterations", [8.0, 4.0]);
+        let op = OdometryOperator::new(&params, &InitContext::new("odo")).unwrap();
+        assert_eq!(op.options.iterations, vec![8, 4]);
+        assert_eq!(
+            OdometryOperator::new(&OdometryOperator::spec().default_params(), &InitContext::new("odo"))
+                .unwrap()
+                .options
+                .iterations,
+            vec![20, 10, 5],
+            "the default is Open3D's"
+        );
     }
 }

@@ -1,5 +1,5 @@
 //! `recon/obstacle-map`: the robot's obstacle map ([`obstacle_map`]) from a `cellflow/Mesh`,
-//! emitted as a mono8 image (PGM values, first row = top of the map) and as a structured
+//! read in place from the message, emitted as a mono8 image (PGM values, first row = top of the map) and as a structured
 //! `cellflow/OccupancyGrid` (map_server's YAML fields plus the pixels), which `io/write-files`
 //! writes as `NAME.pgm` + `NAME.yaml` for ROS map_server.
 
@@ -9,7 +9,6 @@ use cellflow_api::{
     ParamType, Params, PortSpec, PortType,
 };
 
-use crate::Mesh;
 use crate::obstacle_map::{Cell, OCCUPANCY_GRID_SCHEMA, ObstacleMapOptions, UpAxis, obstacle_map};
 
 pub struct ObstacleMapOperator {
@@ -89,8 +88,7 @@ impl Operator for ObstacleMapOperator {
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = MeshView::parse(input.message)?;
-        let mesh = Mesh::from_view(&view);
-        let grid = match obstacle_map(&mesh, &self.options) {
+        let grid = match obstacle_map(&view, &self.options) {
             Ok(grid) => grid,
             Err(e) => {
                 // An empty or floorless map is reported, and nothing wrong is emitted.
@@ -129,6 +127,7 @@ mod tests {
     use cellflow_api::schemas::{ImageView, StructuredView};
 
     use super::*;
+    use crate::Mesh;
     use cellflow_api::schemas::OccupancyGridMsg;
 
     #[test]

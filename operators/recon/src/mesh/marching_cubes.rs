@@ -2,7 +2,7 @@
 //!
 //! A cell is the cube between 8 neighbouring voxel centres; it is skipped unless all 8 have
 //! weight > 0 (as Open3D does). Corner c is inside when tsdf < 0; the case table is
-//! [`crate::cube_cases`]. A vertex lies on a crossed edge between voxels with tsdf f0, f1 at
+//! `cube_cases.rs`. A vertex lies on a crossed edge between voxels with tsdf f0, f1 at
 //! `t = f0 / (f0 − f1)` from the first (the linear zero crossing, Open3D's `|f0| / (|f0| + |f1|)`),
 //! its colour is interpolated with the same `t`, and its label is **not** interpolated: it is the
 //! winning label of the nearer voxel (`t <= 0.5` → first), or of the other one when the nearer
@@ -15,11 +15,10 @@
 
 use rayon::prelude::*;
 
-use crate::cube_cases::{corner_offset, cube_case, edge_axis, edge_start};
-use crate::label_votes::NO_LABEL;
-use crate::mesh::Mesh;
-use crate::tsdf::Tsdf;
-use crate::voxel_block::{BLOCK_SIDE, local_index};
+use super::cube_cases::{corner_offset, cube_case, edge_axis, edge_start};
+use super::triangle_mesh::Mesh;
+use crate::integration::BLOCK_SIDE;
+use crate::integration::{NO_LABEL, Tsdf, local_index};
 
 /// Samples on a block's voxels plus one layer of its +x, +y, +z neighbours.
 const SIDE: usize = BLOCK_SIDE + 1;

@@ -13,12 +13,13 @@
 //!    uncertain edges. (Open3D's system tries a feature-based guess for every keyframe pair; trying
 //!    the chain first avoids a RANSAC per pair when odometry is good, which is the common case.)
 //! 3. **Multiway registration**: the pose graph with the line process prunes the wrong closures
-//!    ([`crate::pose_graph`]).
+//!    ([`super::PoseGraph`]).
 
 use nalgebra::{Isometry3, Matrix6, Point3};
 
+use super::StageProgress;
+use super::pose_graph::{PoseGraph, PoseGraphEdge, PoseGraphError, PoseGraphOptions, PoseGraphReport};
 use crate::odometry::{OdometryError, OdometryFrame, OdometryOptions, track_motion};
-use crate::pose_graph::{PoseGraph, PoseGraphEdge, PoseGraphError, PoseGraphOptions, PoseGraphReport};
 use crate::registration::{
     ColouredIcpOptions, PointSet, RansacOptions, RegistrationError, coloured_icp, fpfh, information_matrix,
     ransac_global_registration,
@@ -96,10 +97,13 @@ pub struct Fragment {
 }
 
 /// Builds one fragment from consecutive frames; the first frame is placed at `world_from_first`.
+/// `progress` hears each stage's steps: `odometry` (frame pairs), `loop closures` (keyframe
+/// pairs), `pose graph` (optimiser iterations).
 pub fn build_fragment(
     frames: &[Observation<'_>],
     world_from_first: Isometry3<f64>,
     options: &FragmentOptions,
+    progress: &mut dyn FnMut(StageProgress),
 ) -> Result<Fragment, FragmentError> {
     if frames.is_empty() {
         return Err(FragmentError::NoFrames);
@@ -146,7 +150,9 @@ pub fn build_fragment(
     let mut older = prepare(0)?;
     // The last successful pair's `older_from_newer`: the constant-velocity initial guess.
     let mut velocity: Option<Isometry3<f64>> = None;
-    for i in 0..frames.len() - 1 {
+    let pairs = frames.len() - 1;
+    progress(StageProgress::new("odometry", 0, pairs));
+    for i in 0..pairs {
         let newer = prepare(i + 1)?;
         // The newer frame is the source, as in `recon/odometry` (the direction its tests cover).
         let result = track_motion(&newer.odometry, &older.odometry, velocity.as_ref(), o)
@@ -165,6 +171,7 @@ pub fn build_fragment(
         graph.nodes.push(next);
         graph.edges.push(PoseGraphEdge::new(i, i + 1, motion, info, false));
         older = newer;
+        progress(StageProgress::new("odometry", i + 1, pairs));
     }
     drop(older);
     let odometry_poses = graph.nodes.clone();
@@ -179,10 +186,23 @@ pub fn build_fragment(
     let mut features = vec![None; keyframes.len()];
     let mut loop_closures = Vec::new();
     let mut global_registrations = 0;
+    let candidates = |a: usize, b: usize| b != a + 1;
+    let total: usize = keyframes
+        .iter()
+        .enumerate()
+        .map(|(ka, &a)| keyframes[ka + 1..].iter().filter(|&&b| candidates(a, b)).count())
+        .sum();
+    let mut done = 0;
+    progress(StageProgress::new("loop closures", 0, total));
     for (ka, &a) in keyframes.iter().enumerate() {
         for (kb, &b) in keyframes.iter().enumerate().skip(ka + 1) {
+            if !candidates(a, b) {
+                continue;
+            }
+            progress(StageProgress::new("loop closures", done, total));
+            done += 1;
             let (cloud_a, cloud_b) = (&clouds[ka], &clouds[kb]);
-            if b == a + 1 || cloud_a.is_empty() || cloud_b.is_empty() {
+            if cloud_a.is_empty() || cloud_b.is_empty() {
                 continue;
             }
             let guess = graph.nodes[b].inverse() * graph.nodes[a];
@@ -212,8 +232,12 @@ pub fn build_fragment(
         }
     }
 
+    progress(StageProgress::new("loop closures", total, total));
+
     // 3. Multiway registration.
-    let report = graph.optimise(&options.pose_graph)?;
+    let report = graph.optimise_with_progress(&options.pose_graph, &mut |done, total| {
+        progress(StageProgress::new("pose graph", done, total))
+    })?;
     Ok(Fragment {
         world_from_camera: graph.nodes,
         odometry_poses,
@@ -227,7 +251,7 @@ pub fn build_fragment(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_scene::{Noise, View, camera, render, sweep};
+    use crate::test_views::{View, camera, render_noisy, sweep};
 
     fn ate(poses: &[Isometry3<f64>], truth: &[Isometry3<f64>]) -> f64 {
         let sq: f64 =
@@ -236,15 +260,7 @@ mod tests {
     }
 
     fn noisy_views(truth: &[Isometry3<f64>]) -> Vec<View> {
-        let mut noise = Noise(11);
-        truth
-            .iter()
-            .map(|p| {
-                let mut v = render(camera(160, 120), p);
-                noise.degrade(&mut v);
-                v
-            })
-            .collect()
+        truth.iter().enumerate().map(|(i, p)| render_noisy(camera(160, 120), p, 11, i as u64)).collect()
     }
 
     #[test]
@@ -253,7 +269,7 @@ mod tests {
         let truth = sweep(11);
         let views = noisy_views(&truth);
         let frames: Vec<Observation> = views.iter().map(View::observation).collect();
-        let fragment = build_fragment(&frames, truth[0], &FragmentOptions::default()).unwrap();
+        let fragment = build_fragment(&frames, truth[0], &FragmentOptions::default(), &mut |_| {}).unwrap();
         let (before, after) = (ate(&fragment.odometry_poses, &truth), ate(&fragment.world_from_camera, &truth));
         eprintln!(
             "fragment: ATE odometry {:.2} mm -> optimised {:.2} mm; {:?}",
@@ -277,7 +293,7 @@ mod tests {
         let mut views = noisy_views(&truth);
         views[3].depth.iter_mut().for_each(|d| *d = 0);
         let frames: Vec<Observation> = views.iter().map(View::observation).collect();
-        let fragment = build_fragment(&frames, truth[0], &FragmentOptions::default()).unwrap();
+        let fragment = build_fragment(&frames, truth[0], &FragmentOptions::default(), &mut |_| {}).unwrap();
         let (before, after) = (ate(&fragment.odometry_poses, &truth), ate(&fragment.world_from_camera, &truth));
         eprintln!("lost frame: ATE odometry {:.2} mm -> optimised {:.2} mm", before * 1e3, after * 1e3);
         assert!(after < before / 3.0, "{before} -> {after}");
@@ -290,7 +306,7 @@ mod tests {
     #[test]
     fn no_frames_is_an_error() {
         assert!(matches!(
-            build_fragment(&[], Isometry3::identity(), &FragmentOptions::default()),
+            build_fragment(&[], Isometry3::identity(), &FragmentOptions::default(), &mut |_| {}),
             Err(FragmentError::NoFrames)
         ));
     }

@@ -21,7 +21,7 @@
 //!    whose ICP does not reach `min_fitness` keeps the odometry as a certain edge and its later
 //!    fragment is reported as failed — it is chained by odometry, never dropped.
 //! 3. **Multiway registration** over fragments: the pose graph with the line process
-//!    ([`crate::pose_graph`], preference 5.0 as Open3D's `preference_loop_closure_registration`).
+//!    ([`super::PoseGraph`], preference 5.0 as Open3D's `preference_loop_closure_registration`).
 //! 4. **Refinement**: every edge that survived is registered again by multi-scale point-to-plane
 //!    ICP (`voxel`, `voxel / 2`, `voxel / 4`; 50, 30, 14 iterations; the correspondence distance
 //!    scaled with the voxel) from its current estimate, and the graph is optimised again,
@@ -33,7 +33,8 @@ use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Matrix6, Point3, Vector3};
 
-use crate::pose_graph::{PoseGraph, PoseGraphEdge, PoseGraphError, PoseGraphOptions, PoseGraphReport};
+use super::StageProgress;
+use super::pose_graph::{PoseGraph, PoseGraphEdge, PoseGraphError, PoseGraphOptions, PoseGraphReport};
 use crate::registration::{
     DEFAULT_MAX_CORRESPONDENCE, DEFAULT_VOXEL, FgrOptions, Fpfh, IcpOptions, PointSet, RansacOptions,
     RegistrationError, RegistrationResult, fast_global_registration, fpfh, information_matrix, point_to_plane_icp,
@@ -327,19 +328,6 @@ pub struct FragmentRegistration {
     pub graph: PoseGraph,
 }
 
-/// What [`register_fragments`] is doing, for progress bars and logs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stage {
-    /// Pairwise registration, `done` of `total` pairs.
-    Pairs { done: usize, total: usize },
-    /// The first multiway optimisation.
-    Multiway,
-    /// Refinement, `done` of `total` edges.
-    Refine { done: usize, total: usize },
-    /// The second multiway optimisation.
-    MultiwayRefined,
-}
-
 /// One fragment at the three ICP scales and, when needed, its FPFH at the coarse one.
 struct Prepared {
     scales: [PointSet; 3],
@@ -352,13 +340,15 @@ fn overlap(result: &RegistrationResult, source: &PointSet, target: &PointSet) ->
 
 /// Registers fragments to each other and optimises their poses (the module's steps 2–4).
 /// `odometry[s]` is the motion `fragment_{s+1}_from_fragment_s` (None where the odometry
-/// between them failed: the identity is tried and the pair relies on ICP).
+/// between them failed: the identity is tried and the pair relies on ICP). `progress` hears
+/// the stages: `fragment pairs` (pairwise registration), `fragment pose graph` (iterations),
+/// `refining fragment pairs` (edges), `refined fragment pose graph`.
 pub fn register_fragments(
     clouds: &[FragmentCloud],
     odometry: &[Option<Isometry3<f64>>],
     world_from_first: Isometry3<f64>,
     options: &FragmentRegistrationOptions,
-    progress: &mut dyn FnMut(Stage),
+    progress: &mut dyn FnMut(StageProgress),
 ) -> Result<FragmentRegistration, FragmentRegistrationError> {
     options.validate()?;
     let n = clouds.len();
@@ -398,7 +388,7 @@ pub fn register_fragments(
         IcpOptions { max_correspondence_distance: d, max_iterations: options.icp_iterations, ..IcpOptions::default() };
     for s in 0..n {
         for t in s + 1..n {
-            progress(Stage::Pairs { done, total });
+            progress(StageProgress::new("fragment pairs", done, total));
             done += 1;
             let (source, target) = (&prepared[s].scales[0], &prepared[t].scales[0]);
             let usable = !source.is_empty() && !target.is_empty();
@@ -461,10 +451,9 @@ pub fn register_fragments(
             }
         }
     }
-    progress(Stage::Pairs { done, total });
+    progress(StageProgress::new("fragment pairs", done, total));
 
     // 3. Multiway registration.
-    progress(Stage::Multiway);
     let mut graph = PoseGraph { nodes: chained.clone(), edges: Vec::new() };
     for pair in &pairs {
         let info = edge_information(&prepared, pair, 0, d).map_err(err(pair.source, pair.target))?;
@@ -476,14 +465,14 @@ pub fn register_fragments(
             pair.kind == EdgeKind::LoopClosure,
         ));
     }
-    let mut reports = vec![optimise_fragment_graph(&mut graph, options)?];
+    let mut reports = vec![optimise_with_progress(&mut graph, options, "fragment pose graph", progress)?];
     let mut pruned = reports[0].pruned.clone();
     pairs.retain(|p| !pruned.iter().any(|q| (q.0, q.1) == (p.source, p.target)));
 
     // 4. Refinement: multi-scale ICP on the surviving edges, then multiway again.
     let total = pairs.len();
     for (k, pair) in pairs.iter_mut().enumerate() {
-        progress(Stage::Refine { done: k, total });
+        progress(StageProgress::new("refining fragment pairs", k, total));
         if pair.kind == EdgeKind::OdometryOnly {
             continue;
         }
@@ -511,8 +500,7 @@ pub fn register_fragments(
             }
         }
     }
-    progress(Stage::Refine { done: total, total });
-    progress(Stage::MultiwayRefined);
+    progress(StageProgress::new("refining fragment pairs", total, total));
     let finest = options.refine_iterations.len() - 1;
     let mut refined_graph = PoseGraph { nodes: graph.nodes.clone(), edges: Vec::new() };
     for pair in &pairs {
@@ -527,7 +515,7 @@ pub fn register_fragments(
             pair.kind == EdgeKind::LoopClosure,
         ));
     }
-    reports.push(optimise_fragment_graph(&mut refined_graph, options)?);
+    reports.push(optimise_with_progress(&mut refined_graph, options, "refined fragment pose graph", progress)?);
     pruned.extend(reports[1].pruned.iter().copied());
     pairs.retain(|p| !reports[1].pruned.iter().any(|q| (q.0, q.1) == (p.source, p.target)));
     Ok(FragmentRegistration {
@@ -568,12 +556,23 @@ pub fn optimise_fragment_graph(
     Ok(graph.optimise(&options.pose_graph())?)
 }
 
+fn optimise_with_progress(
+    graph: &mut PoseGraph,
+    options: &FragmentRegistrationOptions,
+    stage: &'static str,
+    progress: &mut dyn FnMut(StageProgress),
+) -> Result<PoseGraphReport, FragmentRegistrationError> {
+    Ok(graph.optimise_with_progress(&options.pose_graph(), &mut |done, total| {
+        progress(StageProgress::new(stage, done, total))
+    })?)
+}
+
 #[cfg(test)]
 mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
 
     use super::*;
-    use crate::test_scene::{View, camera, render, sweep};
+    use crate::test_views::{View, camera, render, sweep};
 
     const FRAGMENTS: usize = 3;
     const PER_FRAGMENT: usize = 10;
@@ -658,8 +657,9 @@ mod tests {
         assert_eq!(result.loop_pairs_tried, 1);
         assert_eq!(result.edges.len(), 3, "(0,1), (1,2) and the loop closure (0,2): {:?}", result.edges);
         assert_eq!(result.world_from_fragment[0], sequence.truth[0]);
-        assert_eq!(stages.first(), Some(&Stage::Pairs { done: 0, total: 3 }));
-        assert_eq!(stages.last(), Some(&Stage::MultiwayRefined));
+        assert_eq!(stages.first(), Some(&StageProgress::new("fragment pairs", 0, 3)));
+        let last = stages.last().expect("stages reported");
+        assert_eq!((last.stage, last.done), ("refined fragment pose graph", last.total));
     }
 
     #[test]

@@ -1,10 +1,11 @@
-//! [`Mesh`] to and from `cellflow/Mesh` messages (one copy each way: the operators own their
-//! meshes, the message is the wire form).
+//! [`Mesh`] and `cellflow/Mesh` messages: [`Mesh::to_message`] writes the wire form (one
+//! copy), [`Mesh::view`] lends a mesh as the same borrowed [`MeshView`] a message gives, so the
+//! algorithms that only read a mesh (`objects`, `obstacle_map`) take a view and never convert.
 
 use cellflow_schemas::{MeshView, MessageBuf, WireError};
 
-use crate::label_votes::NO_LABEL;
-use crate::mesh::Mesh;
+use super::triangle_mesh::Mesh;
+use crate::integration::NO_LABEL;
 
 impl Mesh {
     /// The mesh held by a `cellflow/Mesh` view; vertices without a colour are grey.
@@ -14,6 +15,18 @@ impl Mesh {
             colours: view.colour.map_or_else(|| vec![[128; 3]; view.xyz.len()], <[_]>::to_vec),
             labels: view.label.map(<[_]>::to_vec),
             triangles: view.triangles.to_vec(),
+        }
+    }
+
+    /// The mesh as a borrowed view, as if it were a message in `frame_id`.
+    pub fn view<'a>(&'a self, frame_id: &'a str, timestamp_ns: u64) -> MeshView<'a> {
+        MeshView {
+            frame_id,
+            timestamp_ns,
+            xyz: &self.vertices,
+            colour: Some(&self.colours),
+            label: self.labels.as_deref(),
+            triangles: &self.triangles,
         }
     }
 
@@ -51,5 +64,7 @@ mod tests {
         let view = MeshView::parse(&msg).unwrap();
         assert_eq!(Mesh::from_view(&view), mesh);
         assert!(mesh.has_labels());
+        let lent = mesh.view("world", 5);
+        assert_eq!((lent.xyz, lent.label, lent.triangles), (view.xyz, view.label, view.triangles));
     }
 }

@@ -1,15 +1,15 @@
-//! `recon/objects`: the semantic map ([`find_objects`]) of a labelled `cellflow/Mesh`, as a
-//! structured `cellflow/SemanticMap` (objects: label, class, instance, centre, extent, vertex
-//! count) that `io/write-files` writes as JSON.
+//! `recon/objects`: the semantic map ([`find_objects`]) of a labelled `cellflow/Mesh`, read in
+//! place from the message, as a structured `cellflow/SemanticMap` (objects: label, class,
+//! instance, centre, extent, vertex count) that `io/write-files` writes as JSON.
 
 use cellflow_api::schemas::{MeshView, Structured, type_names};
 use cellflow_api::{
-    InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
-    ParamType, Params, PortSpec, PortType,
+    InitContext, Input, ListLen, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError,
+    ParamSpec, ParamType, ParamValue, Params, PortSpec, PortType,
 };
 
-use crate::Mesh;
-use crate::objects::{ClassNames, ObjectsOptions, SEMANTIC_MAP_SCHEMA, find_objects};
+use crate::NO_LABEL;
+use crate::objects::{ClassNames, ObjectsOptions, find_objects};
 
 pub struct ObjectsOperator {
     classes: ClassNames,
@@ -27,20 +27,20 @@ impl Operator for ObjectsOperator {
         .input(PortSpec::new("mesh", PortType::Named(type_names::MESH), "a mesh with per-vertex class labels"))
         .output(PortSpec::new(
             "objects",
-            PortType::Named(SEMANTIC_MAP_SCHEMA),
+            PortType::Named(type_names::SEMANTIC_MAP),
             "structured semantic map: objects with label, class, instance, centre, min, max, vertex_count",
         ))
         .param(ParamSpec::with_default(
             "classes",
-            ParamType::String,
-            "",
-            "class names, comma-separated: label id i+1 is the i-th (as camera/sim's classes.txt); others: class_<id>",
+            ParamType::StringList { len: ListLen::any() },
+            ParamValue::List(Vec::new()),
+            "class names in label order: label id i+1 is the i-th (as camera/sim's classes.txt); others: class_<id>",
         ))
         .param(ParamSpec::with_default(
             "skip_classes",
-            ParamType::String,
-            "",
-            "comma-separated class names that are not objects (e.g. floor,wall)",
+            ParamType::StringList { len: ListLen::any() },
+            ParamValue::List(Vec::new()),
+            "class names that are not objects, e.g. [floor, wall]",
         ))
         .param(ParamSpec::with_default(
             "gap",
@@ -57,9 +57,9 @@ impl Operator for ObjectsOperator {
     }
 
     fn new(params: &Params, _ctx: &InitContext) -> Result<ObjectsOperator, OperatorError> {
-        let classes = ClassNames::from_list(params.str("classes")?);
+        let classes = ClassNames::new(params.str_list("classes")?);
         let mut skip = Vec::new();
-        for name in ClassNames::from_list(params.str("skip_classes")?).names {
+        for name in params.str_list("skip_classes")? {
             let label = classes.label(&name).ok_or_else(|| ParamError::Invalid {
                 name: "skip_classes".into(),
                 reason: format!("`{name}` is not in classes ({})", classes.names.join(", ")),
@@ -72,15 +72,14 @@ impl Operator for ObjectsOperator {
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = MeshView::parse(input.message)?;
-        let mesh = Mesh::from_view(&view);
-        if !mesh.has_labels() {
+        if !view.label.is_some_and(|labels| labels.iter().any(|&l| l != NO_LABEL)) {
             out.log(LogLevel::Warn, "the mesh has no class labels: the semantic map is empty".to_string());
         }
-        let mut map = find_objects(&mesh, &self.classes, &self.options);
-        map.frame_id = view.frame_id.to_string();
-        let summary: Vec<String> = map.objects.iter().map(|o| format!("{}#{}", o.class, o.instance)).collect();
-        out.log(LogLevel::Info, format!("{} objects: {}", map.objects.len(), summary.join(", ")));
-        out.send("objects", Structured::encode(SEMANTIC_MAP_SCHEMA, &map, view.timestamp_ns)?)?;
+        let map = find_objects(&view, &self.classes, &self.options);
+        out.log(LogLevel::Info, format!("{} objects found", map.objects.len()));
+        let summary: Vec<String> = map.objects.iter().map(|o| format!("{} {}", o.class, o.instance)).collect();
+        out.log(LogLevel::Debug, format!("objects: {}", summary.join(", ")));
+        out.send("objects", Structured::encode(type_names::SEMANTIC_MAP, &map, view.timestamp_ns)?)?;
         Ok(())
     }
 }
@@ -88,18 +87,18 @@ impl Operator for ObjectsOperator {
 #[cfg(test)]
 mod tests {
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_api::schemas::StructuredView;
+    use cellflow_api::schemas::{SemanticMap, StructuredView};
 
     use super::*;
-    use crate::objects::SemanticMap;
+    use crate::Mesh;
 
     #[test]
     fn names_classes_and_refuses_unknown_skips() {
         let spec = ObjectsOperator::spec();
         let params = spec
             .default_params()
-            .with("classes", "floor,chair")
-            .with("skip_classes", "floor")
+            .with("classes", ["floor", "chair"])
+            .with("skip_classes", ["floor"])
             .with("min_vertices", 1i64);
         let mut op = ObjectsOperator::new(&params, &InitContext::new("objects")).unwrap();
         let mesh = Mesh {
@@ -118,12 +117,12 @@ mod tests {
         let msg = mesh.to_message("world", 0).unwrap();
         let mut rec = RecordingEmitter::default();
         op.on_input(Input { port: "mesh", index: 0, message: &msg }, &mut rec.outputs(&spec)).unwrap();
-        let map: SemanticMap = StructuredView::parse(&rec.sent[0].1).unwrap().decode(SEMANTIC_MAP_SCHEMA).unwrap();
+        let map: SemanticMap = StructuredView::parse(&rec.sent[0].1).unwrap().decode(type_names::SEMANTIC_MAP).unwrap();
         assert_eq!(map.objects.len(), 2);
         assert!(map.objects.iter().all(|o| o.class == "chair"));
         assert_eq!(map.frame_id, "world");
 
-        let bad = spec.default_params().with("classes", "floor").with("skip_classes", "wall");
+        let bad = spec.default_params().with("classes", ["floor"]).with("skip_classes", ["wall"]);
         let err = ObjectsOperator::new(&bad, &InitContext::new("objects")).err().unwrap();
         assert!(err.to_string().contains("wall"), "{err}");
     }

@@ -1,8 +1,9 @@
 //! `recon/mesh`: mesh clean-up as its own node — drops connected pieces with fewer triangles
 //! than `min_component` (the floating specks sensor noise leaves) and optionally recolours
 //! labelled vertices by class (eq. 4.9). Marching cubes itself runs in `recon/tsdf`, which owns
-//! the volume; a separate node keeps the clean-up visible in the graph and usable on any
-//! `cellflow/Mesh` (a loaded or fused one), at the cost of one mesh copy.
+//! the volume; the clean-up is done only here, visible in the graph and usable on any
+//! `cellflow/Mesh` (a loaded or fused one). It costs one mesh copy into the cleaned message;
+//! with nothing to do (`min_component: 0`, no semantic colours) the input goes on unchanged.
 
 use cellflow_api::schemas::{MeshView, type_names};
 use cellflow_api::{
@@ -49,6 +50,10 @@ impl Operator for MeshOperator {
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = MeshView::parse(input.message)?;
+        if self.min_component == 0 && !self.semantic_colours {
+            out.send("mesh", input.message.clone())?;
+            return Ok(());
+        }
         let mut mesh = Mesh::from_view(&view);
         let removed = if self.min_component > 0 { mesh.remove_small_components(self.min_component) } else { 0 };
         if self.semantic_colours {
@@ -81,5 +86,16 @@ mod tests {
         let (_, sent) = &rec.sent[0];
         let view = MeshView::parse(sent).unwrap();
         assert_eq!((view.triangles.len(), view.xyz.len(), view.frame_id), (2, 4, "world"));
+    }
+
+    #[test]
+    fn with_nothing_to_do_the_mesh_goes_on_unchanged() {
+        let spec = MeshOperator::spec();
+        let params = spec.default_params().with("min_component", 0i64);
+        let mut op = MeshOperator::new(&params, &InitContext::new("mesh")).unwrap();
+        let msg = crate::mesh::two_islands().to_message("world", 0).unwrap();
+        let mut rec = RecordingEmitter::default();
+        op.on_input(Input { port: "mesh", index: 0, message: &msg }, &mut rec.outputs(&spec)).unwrap();
+        assert_eq!(rec.sent[0].1.as_ptr(), msg.as_ptr(), "the same buffer");
     }
 }

@@ -31,9 +31,9 @@ use std::hash::{BuildHasherDefault, Hasher};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
-use crate::label_votes::{LabelVotes, NO_LABEL};
-use crate::observation::{ColourPixels, Observation, ObservationError};
-use crate::voxel_block::{
+use super::label_votes::{LabelVotes, NO_LABEL};
+use super::observation::{ColourPixels, Observation, ObservationError};
+use super::voxel_block::{
     BLOCK_SIDE, BLOCK_VOXELS, BlockKey, GeometryBlock, LabelBlock, VoxelBlock, local_index, split_voxel_index,
 };
 use cellflow_schemas::Intrinsics;
@@ -196,7 +196,7 @@ impl Voxel {
 }
 
 /// A sparse TSDF: 8³-voxel blocks in a hash map, allocated on demand. See the module docs for
-/// the integration convention and [`crate::voxel_block`] for the memory layout.
+/// the integration convention and `voxel_block.rs` for the memory layout.
 pub struct Tsdf {
     options: TsdfOptions,
     blocks: Vec<VoxelBlock>,

@@ -13,7 +13,7 @@
 //! so 9 B per voxel for geometry + colour and 15 B with labels, plus the per-block header and
 //! hash-map entry that [`crate::Tsdf::bytes_per_voxel`] adds.
 
-use crate::label_votes::LabelVotes;
+use super::label_votes::LabelVotes;
 
 /// Voxels along one edge of a block.
 pub const BLOCK_SIDE: usize = 8;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use cellflow_formats::ply::{PlyReadError as FormatError, PlyVertices, PlyWriteError, read_ply_mesh, write_ply_file};
 
-use crate::mesh::Mesh;
+use super::triangle_mesh::Mesh;
 
 /// Why a PLY file could not be read as a mesh.
 #[derive(Debug, thiserror::Error)]

@@ -1,7 +1,7 @@
 //! An indexed triangle mesh with per-vertex colour and optional class label.
 
-use crate::label_votes::NO_LABEL;
-use crate::palette::LabelPalette;
+use super::palette::LabelPalette;
+use crate::integration::NO_LABEL;
 
 /// Vertices (m, world frame), their colours and labels, and triangles as vertex-index triples.
 /// Triangles wind counter-clockwise seen from the free-space side of the surface.
@@ -116,7 +116,7 @@ impl DisjointSets {
     }
 }
 
-/// Test fixture shared with `mesh_operator`'s tests: two components, a quad (2 triangles)
+/// Test fixture shared with `recon/mesh`'s tests: two components, a quad (2 triangles)
 /// and a lone triangle far away, labelled 1 and 2.
 #[cfg(test)]
 pub(crate) fn two_islands() -> Mesh {
