@@ -11,8 +11,8 @@
 //! pruned edges and pose-graph costs, then the second stage's edges), which `io/write-files`
 //! writes as JSON.
 //!
-//! A frame that cannot be read as RGB-D, or whose pixels do not fit its intrinsics, is skipped
-//! with a warning and not forwarded (it would never get a pose). Every long stage reports its
+//! A message that cannot be read as RGB-D is an error naming why; a frame whose pixels cannot be
+//! used for odometry is skipped with a warning. Neither is forwarded (it would never get a pose). Every long stage reports its
 //! progress (`fragment 2: loop closures`, `fragment pairs`, ...); the log has one sentence per
 //! fragment and one for the second stage, details at debug level and in the report.
 
@@ -243,19 +243,24 @@ impl FragmentsOperator {
     fn register_fragments(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let fragments = self.pipeline.fragments();
         let method = self.pipeline.options().registration.as_ref().map_or("", |r| r.global_registration.name());
-        out.log(
-            LogLevel::Info,
-            format!(
-                "registering {fragments} fragments to each other ({} pairs, {method} for the non-adjacent ones)",
-                fragments * fragments.saturating_sub(1) / 2
-            ),
-        );
+        if fragments > 1 {
+            out.log(
+                LogLevel::Info,
+                format!(
+                    "registering {fragments} fragments to each other ({} pairs, {method} for the non-adjacent ones)",
+                    fragments * (fragments - 1) / 2
+                ),
+            );
+        }
         let Some(summary) = self.pipeline.finish(&mut |p| report_stage(out, p)) else { return Ok(()) };
         match &summary.error {
             Some(e) => out.log(
                 LogLevel::Warn,
                 format!("fragment registration failed ({e}); every fragment is chained by odometry"),
             ),
+            None if fragments == 1 => {
+                out.log(LogLevel::Info, format!("poses for {} frames from one fragment", summary.frames))
+            }
             None => {
                 for k in &summary.failed {
                     out.log(
@@ -405,6 +410,92 @@ mod tests {
         assert!(logs.iter().any(|l| l.contains("fragments registered")), "{logs:?}");
         assert!(!logs.iter().any(|l| l.contains("failed")), "{logs:?}");
         assert!(logs.iter().all(|l| l.len() < 200 && !l.contains("frag:")), "short lines, no node prefix: {logs:?}");
+    }
+
+    /// Records what [`RecordingEmitter`] does and, apart, every stage's progress by name.
+    #[derive(Default)]
+    struct StageRecorder {
+        inner: RecordingEmitter,
+        stages: Vec<(String, u64, Option<u64>)>,
+    }
+
+    impl cellflow_api::Emitter for StageRecorder {
+        fn emit(&mut self, output: usize, message: MessageBuf) -> Result<(), cellflow_api::EmitError> {
+            self.inner.emit(output, message)
+        }
+        fn log(&mut self, level: LogLevel, text: String) {
+            self.inner.log(level, text)
+        }
+        fn progress(&mut self, done: u64, total: Option<u64>) {
+            self.inner.progress(done, total)
+        }
+        fn stage_progress(&mut self, stage: &str, done: u64, total: Option<u64>) {
+            self.stages.push((stage.to_string(), done, total));
+        }
+        fn stop_requested(&self) -> bool {
+            false
+        }
+        fn sleep(&mut self, _: std::time::Duration) -> bool {
+            true
+        }
+    }
+
+    /// Small enough for a debug build: 80×60 frames, two fragments of two frames each.
+    #[test]
+    fn frames_go_on_unchanged_a_bad_one_is_dropped_and_every_stage_reports_progress() {
+        let (mut messages, _) = sweep_messages(4);
+        let shrink = |m: &MessageBuf| {
+            let v = RgbdFrameView::parse(m).unwrap();
+            let k = room::camera(80, 60);
+            let view = room::scene(k).render(&v.world_from_camera.unwrap());
+            RgbdFrame::new(k, Encoding::Rgb8, Encoding::Depth16, room::DEPTH_SCALE)
+                .world_from_camera(v.world_from_camera)
+                .index(v.index)
+                .frame_id(v.frame_id)
+                .timestamp_ns(v.timestamp_ns)
+                .build_from(bytemuck::cast_slice(&view.colour), bytemuck::cast_slice(&view.depth16(5000.0)), None)
+                .unwrap()
+        };
+        messages = messages.iter().map(shrink).collect();
+        // A message that is not an RGB-D frame: an error, and it goes nowhere.
+        let bad = cellflow_api::schemas::Text::build("not a frame", 9);
+        let params = FragmentsOperator::spec()
+            .default_params()
+            .with("frames_per_fragment", 2i64)
+            .with("keyframe_interval", 1i64);
+        let spec = FragmentsOperator::spec();
+        let mut op = FragmentsOperator::new(&params, &InitContext::new("frag")).unwrap();
+        let mut rec = StageRecorder::default();
+        let inputs = [&messages[0], &bad, &messages[1], &messages[2], &messages[3]];
+        for message in inputs {
+            let result =
+                op.on_input(Input { port: "frame", index: 0, message }, &mut Outputs::new(&spec.outputs, &mut rec));
+            assert_eq!(result.is_err(), message.as_ptr() == bad.as_ptr(), "only the text is refused");
+        }
+        op.on_stop(&mut Outputs::new(&spec.outputs, &mut rec)).unwrap();
+        assert_forwarded_and_stamped(&rec.inner, &messages);
+        for stage in [
+            "fragment 0: collecting frames",
+            "fragment 0: odometry",
+            "fragment 1: loop closures",
+            "fragment 1: pose graph",
+            "fragment pairs",
+            "fragment pose graph",
+            "refining fragment pairs",
+            "refined fragment pose graph",
+        ] {
+            let reports: Vec<_> = rec.stages.iter().filter(|(s, _, _)| s == stage).collect();
+            assert!(!reports.is_empty(), "no progress for `{stage}`: {:?}", rec.stages);
+            let (_, done, total) = reports.last().unwrap();
+            assert_eq!(Some(*done), *total, "`{stage}` ends done: {reports:?}");
+        }
+        let report: serde_json::Value = serde_json::from_slice(
+            cellflow_api::schemas::StructuredView::parse(rec.inner.sent_on(3).next().unwrap()).unwrap().json,
+        )
+        .unwrap();
+        assert_eq!(report["fragments"].as_array().unwrap().len(), 2, "{report}");
+        assert_eq!(report["fragments"][1]["first_frame"], 2, "{report}");
+        assert_eq!(report["second_stage"]["fragments"], 2, "{report}");
     }
 
     #[test]
