@@ -104,7 +104,7 @@ mod tests {
         for pose in sweep(3) {
             let view = scene.render(&pose);
             assert!(view.depth.iter().all(|&d| d > 0.3 && d < 3.5), "a ray missed the room");
-            assert!(view.labels.iter().any(|&l| l == 4) && view.labels.iter().any(|&l| l == 5), "both boxes seen");
+            assert!(view.labels.contains(&4) && view.labels.contains(&5), "both boxes seen");
         }
     }
 }

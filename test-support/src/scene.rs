@@ -250,6 +250,6 @@ mod tests {
         assert_eq!(a, b, "same seed and frame, same noise");
         assert_ne!(a.depth, scene.render_noisy(5, &pose).depth, "another frame, other noise");
         assert_eq!(a.labels, scene.render(&pose).labels);
-        assert!(a.depth.iter().any(|&d| d == 0.0) && a.depth.iter().any(|&d| d > 2.0));
+        assert!(a.depth.contains(&0.0) && a.depth.iter().any(|&d| d > 2.0));
     }
 }

@@ -21,7 +21,7 @@
 #[path = "../tests/common/mod.rs"]
 mod common;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use cellflow_formats::intrinsics::read_intrinsics_json;
@@ -135,7 +135,7 @@ fn room_poses(frames: usize) -> Vec<Isometry3<f64>> {
         .collect()
 }
 
-fn write_tum(frames: &[View], dir: &PathBuf) -> Result<(), String> {
+fn write_tum(frames: &[View], dir: &Path) -> Result<(), String> {
     let mut writer = TumWriter::create(dir).map_err(|e| e.to_string())?;
     for (i, f) in frames.iter().enumerate() {
         let k = f.intrinsics;
@@ -167,7 +167,7 @@ fn write_tum(frames: &[View], dir: &PathBuf) -> Result<(), String> {
     Ok(())
 }
 
-fn read_tum(dir: &PathBuf) -> Result<Vec<Frame>, String> {
+fn read_tum(dir: &Path) -> Result<Vec<Frame>, String> {
     let sequence = TumSequence::open(dir, &TumOptions::default()).map_err(|e| e.to_string())?;
     let file = sequence.intrinsics_file().ok_or(format!("{}: no intrinsics.json", dir.display()))?;
     let intrinsics = read_intrinsics_json(&file).map_err(|e| e.to_string())?;

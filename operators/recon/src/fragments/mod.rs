@@ -20,8 +20,9 @@ pub use fragment_registration::{
     FragmentRegistrationOptions, GlobalRegistration, optimise_fragment_graph, register_fragments,
 };
 pub use pipeline::{
-    CostReport, FragmentEdgeReport, FragmentPipeline, FragmentReport, FragmentSummary, FragmentsReport, FrameEdge,
-    FrameTag, PipelineError, PipelineOptions, PipelineProgress, PosedFrame, SecondStageReport, SecondStageSummary,
+    CostReport, FragmentEdgeReport, FragmentPipeline, FragmentReport, FragmentSummary, FragmentsReport, FrameTag,
+    LoopClosure, PipelineError, PipelineOptions, PipelineProgress, PosedFrame, PrunedEdge, SecondStageReport,
+    SecondStageSummary,
 };
 pub use pose_graph::{PoseGraph, PoseGraphEdge, PoseGraphError, PoseGraphOptions, PoseGraphReport};
 

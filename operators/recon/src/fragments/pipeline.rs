@@ -139,21 +139,29 @@ pub struct FragmentReport {
     /// Frames whose odometry to the previous frame failed.
     pub odometry_failures: Vec<u64>,
     pub junction_failure: Option<String>,
-    pub loop_closures: Vec<FrameEdge>,
-    /// Loop closures found by global registration after coloured ICP from the chain failed.
+    pub loop_closures: Vec<LoopClosure>,
+    /// Global registrations tried where coloured ICP from the chain's guess fell short.
     pub global_registrations: usize,
-    /// Edges the line process removed; `value` is the edge's confidence.
-    pub pruned: Vec<FrameEdge>,
+    /// Loop closures the line process removed.
+    pub pruned: Vec<PrunedEdge>,
     pub pose_graph: CostReport,
 }
 
-/// An edge between two frames (by index) or two fragments, with a number that says how good
-/// it is (fitness, overlap or line-process confidence, as the field documents).
+/// A loop closure between two frames (by index) and its coloured-ICP fitness.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct FrameEdge {
+pub struct LoopClosure {
     pub from: u64,
     pub to: u64,
-    pub value: f64,
+    pub fitness: f64,
+}
+
+/// An edge the line process removed (between frames by index, or between fragments), and its
+/// confidence when it was removed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PrunedEdge {
+    pub from: u64,
+    pub to: u64,
+    pub confidence: f64,
 }
 
 /// A pose-graph optimisation's cost before and after.
@@ -172,11 +180,11 @@ pub struct SecondStageReport {
     pub loop_pairs_tried: usize,
     pub loop_pairs_kept: usize,
     pub failed_fragments: Vec<usize>,
-    /// Fragment edges the line process removed (`value`: confidence), both optimisations.
-    pub pruned: Vec<FrameEdge>,
+    /// Fragment edges the line process removed, in both optimisations.
+    pub pruned: Vec<PrunedEdge>,
     /// The first and the refined optimisation.
     pub pose_graphs: Vec<CostReport>,
-    /// The final graph's edges (`value`: overlap) and how each was found.
+    /// The final graph's edges and how each was found.
     pub edges: Vec<FragmentEdgeReport>,
     pub error: Option<String>,
 }
@@ -309,7 +317,6 @@ impl FragmentPipeline {
         self.last = Some(LastFrame { frame: last_frame, pose: last_pose, motion });
 
         let index = |i: usize| tags[i].index;
-        let edge = |&(a, b, value): &(usize, usize, f64)| FrameEdge { from: index(a), to: index(b), value };
         self.report.fragments.push(FragmentReport {
             fragment: k,
             first_frame: first,
@@ -317,9 +324,18 @@ impl FragmentPipeline {
             frames: frames.len(),
             odometry_failures: fragment.odometry_failures.iter().map(|&i| index(i)).collect(),
             junction_failure: junction_failure.clone(),
-            loop_closures: fragment.loop_closures.iter().map(edge).collect(),
+            loop_closures: fragment
+                .loop_closures
+                .iter()
+                .map(|&(a, b, fitness)| LoopClosure { from: index(a), to: index(b), fitness })
+                .collect(),
             global_registrations: fragment.global_registrations,
-            pruned: fragment.report.pruned.iter().map(edge).collect(),
+            pruned: fragment
+                .report
+                .pruned
+                .iter()
+                .map(|&(a, b, confidence)| PrunedEdge { from: index(a), to: index(b), confidence })
+                .collect(),
             pose_graph: CostReport {
                 initial: fragment.report.initial_cost,
                 r#final: fragment.report.final_cost,
@@ -399,7 +415,7 @@ impl FragmentPipeline {
                 report.pruned = result
                     .pruned
                     .iter()
-                    .map(|&(s, t, value)| FrameEdge { from: s as u64, to: t as u64, value })
+                    .map(|&(s, t, confidence)| PrunedEdge { from: s as u64, to: t as u64, confidence })
                     .collect();
                 report.pose_graphs = result
                     .reports

@@ -78,7 +78,7 @@ impl Operator for ObjectsOperator {
         let map = find_objects(&view, &self.classes, &self.options);
         out.log(LogLevel::Info, format!("{} objects found", map.objects.len()));
         let summary: Vec<String> = map.objects.iter().map(|o| format!("{} {}", o.class, o.instance)).collect();
-        out.log(LogLevel::Debug, format!("objects: {}", summary.join(", ")));
+        out.log(LogLevel::Debug, format!("instances: {}", summary.join(", ")));
         out.send("objects", Structured::encode(type_names::SEMANTIC_MAP, &map, view.timestamp_ns)?)?;
         Ok(())
     }
