@@ -22,6 +22,8 @@ pub mod type_names {
     pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
     /// Numbered marks over an image, for a planner ([`crate::MarkSet`]).
     pub const MARK_SET: &str = "cellflow/MarkSet";
+    /// Structured schema of [`crate::SemanticMap`].
+    pub const SEMANTIC_MAP: &str = "cellflow/SemanticMap";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
