@@ -141,7 +141,8 @@ fn shared_libraries_declare_no_operators_and_use_no_family() {
         .filter(|m| m.folder.starts_with("operators/") && m.has_operators())
         .map(|m| m.name.as_str())
         .collect();
-    let runtime = ["cellflow-engine", "cellflow-cli", "cellflow-tests", TEST_SUPPORT, "cellflow-api", "cellflow-schemas"];
+    let runtime =
+        ["cellflow-engine", "cellflow-cli", "cellflow-tests", TEST_SUPPORT, "cellflow-api", "cellflow-schemas"];
     for member in members.iter().filter(|m| !families.contains(&m.name.as_str()) && !runtime.contains(&m.name.as_str()))
     {
         assert!(!member.has_operators(), "{} declares an operator but is not an operator family", member.name);

@@ -1,4 +1,4 @@
-# dora-rs 1.1 side of the cross-process latency comparison (issue 3). run.sh fills in the
+# dora-rs 1.1 side of the cross-process latency comparison. run.sh fills in the
 # @...@ placeholders for each payload size and runs it with `dora run`.
 #
 # One message in flight: sender -> receiver (data), receiver -> sender (ack).

@@ -21,7 +21,7 @@ use serde::Serialize;
 
 use crate::bench_stats::{Latency, human, summarize};
 
-/// Latency target at every payload size, in microseconds (issue 2, item 10).
+/// Latency target at every payload size, in microseconds.
 const TARGET_P50_US: f64 = 10.0;
 /// Throughput target at 64 B, messages per second.
 const TARGET_SMALL_MSGS_PER_S: f64 = 1e6;

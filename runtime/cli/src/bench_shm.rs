@@ -25,7 +25,7 @@ use serde::Serialize;
 
 use crate::bench_stats::{Latency, human, summarize};
 
-/// Arrival p50 target at 6 MiB, microseconds (issue 3).
+/// Arrival p50 target at 6 MiB, microseconds.
 const TARGET_P50_US_AT_6MIB: f64 = 20.0;
 /// Queue depth of the latency runs: the default depth of an input port.
 const LATENCY_QUEUE: usize = 4;

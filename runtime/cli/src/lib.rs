@@ -23,3 +23,15 @@ pub fn builtin_registry() -> Registry {
     cellflow_robot::register(&mut registry);
     registry
 }
+
+/// The operator table of `docs/architecture.md` (`cellflow ops --format markdown`): one row per
+/// registered operator with the file that declares it and its one-line summary.
+pub fn operator_table(registry: &Registry) -> String {
+    let mut table = String::from("| op | file | what it does |\n|---|---|---|\n");
+    for entry in registry.iter() {
+        let spec = &entry.spec;
+        let summary = spec.summary.replace('|', "\\|");
+        table.push_str(&format!("| `{}` | [`{}`](../{}) | {summary} |\n", spec.name, spec.source, spec.source));
+    }
+    table
+}

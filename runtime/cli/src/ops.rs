@@ -1,4 +1,4 @@
-//! `cellflow ops [NAME] [--format text|json]`: the operators this build knows, from the same
+//! `cellflow ops [NAME] [--format text|json|markdown]`: the operators this build knows, from the same
 //! registry the loader checks graphs against.
 
 use std::io::{self, Write};
@@ -10,7 +10,7 @@ use cellflow_api::{OperatorSpec, ParamSpec, ParamType, PortSpec, PortType, PoseC
 pub struct OpsArgs {
     /// Show one operator with its ports, message types and parameters.
     name: Option<String>,
-    /// `text` for people, `json` for tools.
+    /// `text` for people, `json` for tools, `markdown` for the table in docs/architecture.md.
     #[arg(long, value_enum, default_value_t = OpsFormat::Text)]
     format: OpsFormat,
 }
@@ -19,6 +19,7 @@ pub struct OpsArgs {
 enum OpsFormat {
     Text,
     Json,
+    Markdown,
 }
 
 pub fn main(args: OpsArgs) -> anyhow::Result<ExitCode> {
@@ -34,6 +35,7 @@ fn write_ops(args: &OpsArgs, registry: &Registry, out: &mut dyn Write) -> anyhow
     match &args.name {
         None => match args.format {
             OpsFormat::Text => write_list(registry, out)?,
+            OpsFormat::Markdown => write!(out, "{}", cellflow_cli::operator_table(registry))?,
             OpsFormat::Json => {
                 let list: Vec<serde_json::Value> = registry
                     .iter()
@@ -54,7 +56,7 @@ fn write_ops(args: &OpsArgs, registry: &Registry, out: &mut dyn Write) -> anyhow
                 anyhow::bail!("unknown operator `{name}`; {}", cellflow_engine::loader::operator_hint(registry, name));
             };
             match args.format {
-                OpsFormat::Text => write_spec(&entry.spec, out)?,
+                OpsFormat::Text | OpsFormat::Markdown => write_spec(&entry.spec, out)?,
                 OpsFormat::Json => writeln!(out, "{}", serde_json::to_string_pretty(&spec_json(&entry.spec))?)?,
             }
         }

@@ -532,7 +532,7 @@ fn a_group_process_killed_with_sigkill_is_cleaned_up_and_started_fresh() {
     assert_eq!(leftover_files(&domain), Vec::<String>::new(), "the killed process's files were removed");
 }
 
-/// Issue 3, shutdown: a `block` send to another process that never reads is ended by the
+/// Shutdown: a `block` send to another process that never reads is ended by the
 /// sending process's own two-step stop (the abort after its grace period interrupts the relay's
 /// send), so the process exits 0 on its own, long before the supervisor's 30 s grace period
 /// would have it killed. Nothing here is timed: the generous grace only keeps SIGKILL out.
