@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/graph.schema.json
 # Chapter 3 perception (§3.2.3) on the simulated cell of graphs/scenes/cell_ch3.yaml, offline and
 # without model weights: a global top-down view and the arm camera's local view of the
 # workstation are segmented (vision/segment, levels 4 and 6), marked with numbered Set-of-Mark

@@ -24,8 +24,10 @@ pub mod type_names {
     pub const ROBOT_STATE: &str = "cellflow/RobotState";
     /// Structured schema of [`crate::GeometricElementsMsg`].
     pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
-    /// Structured schema of [`crate::MarkSetMsg`]: the numbered marks a planner sees.
+    /// Numbered marks over an image, for a planner ([`crate::MarkSet`]).
     pub const MARK_SET: &str = "cellflow/MarkSet";
+    /// Structured schema of [`crate::SemanticMap`].
+    pub const SEMANTIC_MAP: &str = "cellflow/SemanticMap";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
@@ -42,12 +44,13 @@ pub enum MessageKind {
     Tick,
     Structured,
     Mesh,
+    MarkSet,
     MaskSet,
     EncodedImage,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 11] = [
+    pub const ALL: [MessageKind; 12] = [
         MessageKind::Image,
         MessageKind::CameraInfo,
         MessageKind::RgbdFrame,
@@ -57,6 +60,7 @@ impl MessageKind {
         MessageKind::Tick,
         MessageKind::Structured,
         MessageKind::Mesh,
+        MessageKind::MarkSet,
         MessageKind::MaskSet,
         MessageKind::EncodedImage,
     ];
@@ -72,6 +76,7 @@ impl MessageKind {
             MessageKind::Tick => type_names::TICK,
             MessageKind::Structured => type_names::STRUCTURED,
             MessageKind::Mesh => type_names::MESH,
+            MessageKind::MarkSet => type_names::MARK_SET,
             MessageKind::MaskSet => type_names::MASK_SET,
             MessageKind::EncodedImage => type_names::ENCODED_IMAGE,
         }
@@ -93,8 +98,9 @@ impl MessageKind {
             MessageKind::Tick => 7,
             MessageKind::Structured => 8,
             MessageKind::Mesh => 9,
-            MessageKind::MaskSet => 10,
-            MessageKind::EncodedImage => 11,
+            MessageKind::MarkSet => 10,
+            MessageKind::MaskSet => 11,
+            MessageKind::EncodedImage => 12,
         }
     }
 

@@ -37,6 +37,7 @@ mod point_cloud;
 mod pose;
 mod rgbd_frame;
 mod robot_state;
+mod semantic_map;
 mod structured;
 mod text;
 mod tick;
@@ -52,7 +53,9 @@ pub use fields::{FieldError, PoseMsg};
 pub use geometric_elements::{ContactMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg};
 pub use image::{Encoding, Image, ImageMeta, ImageRef, ImageView};
 pub use kind::{MessageKind, type_names};
-pub use mark_set::{FineViewMsg, FineViewSource, MarkMsg, MarkSetMsg, MarkedImageMsg};
+pub use mark_set::{
+    MAX_LEVEL, Mark, MarkRecord, MarkSet, MarkSetMeta, MarkSetView, NO_CLASS, ViewSource, ViewTransform,
+};
 pub use mask_set::{MaskProps, MaskRecord, MaskSetBuilder, MaskSetView};
 pub use mesh::{Mesh, MeshView};
 pub use occupancy_grid::OccupancyGridMsg;
@@ -60,6 +63,7 @@ pub use point_cloud::{PointCloud, PointCloudParts, PointCloudView};
 pub use pose::{Pose, PoseMeta, PoseView};
 pub use rgbd_frame::{RgbdFrame, RgbdFrameView};
 pub use robot_state::{MotionState, RobotStateMsg};
+pub use semantic_map::{SemanticMap, SemanticObject};
 pub use structured::{Structured, StructuredView};
 pub use text::{Text, TextView};
 pub use tick::{Tick, TickView};

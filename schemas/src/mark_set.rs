@@ -1,169 +1,453 @@
-//! `cellflow/MarkSet`: the inventory of numbered marks that a planner sees beside a marked
-//! image (§3.2.3, eqs. 3.15–3.16), as a JSON payload of `cellflow/Structured`.
+//! `cellflow/MarkSet`: the numbered marks a planner sees (Set-of-Mark, thesis §3.2.3): per mark
+//! its id m(g), the mask it stands for, bbox B_i, centroid μ_i (eq. 3.16), the label point where
+//! its number is drawn (inside the mask), area, granularity level, and an optional class with
+//! confidence (from `vision/lseg`); plus the source image's id and stamp, and, for a fine view,
+//! the parent mark and how the view was taken (eqs. 3.8–3.10): a crop of the parent image with
+//! the transform back to its pixels, or another camera's image (an arm camera's local view),
+//! which has no pixel mapping to the parent.
 //!
-//! Mark `i` is the `i`-th largest mask (ids 1..K by area, descending, eq. 3.15); it points at
-//! its mask in the `cellflow/MaskSet` of the same image by index. A fine view's inventory
-//! (eqs. 3.9–3.10) restarts its ids at 1 and records its parent mark and the crop that maps its
-//! pixels back to the parent image ([`FineViewMsg`]).
+//! Pixel positions are continuous image coordinates: pixel (x, y) covers [x, x + 1) × [y, y + 1),
+//! so its centre is (x + 0.5, y + 0.5). The crop transform maps these coordinates, which makes
+//! it exact for any resampling factor.
 //!
-//! [`MarkSetMsg::validate`] is the checked conversion every consumer runs after decoding: a
-//! [`FieldError`] names the field (`marks[3].label_point`).
+//! The masks themselves are not here: `mask_index` is the mask's index in the
+//! `cellflow/MaskSet` of the same source image (same id and stamp). A planner needs only the
+//! inventory and one pixel per mark guaranteed inside it (eq. 3.23), which the label point is.
+//!
+//! Wire: meta [`MarkSetMeta`]; sections `[source_id, marks, class_names]`, where `marks` is an
+//! array of [`MarkRecord`] and `class_names` the class vocabulary joined by `\n` (a mark names
+//! its class by index). Every invariant below is checked by [`MarkSetView::parse`] and by the
+//! builder, so a consumer can rely on them:
+//! - ids are unique and at least 1; `mark_count` matches the array;
+//! - level is 0..=6 (Semantic-SAM's granularity slider; 0 when the segmenter gave none, as in
+//!   `cellflow/MaskSet`);
+//! - the bbox is non-empty and inside the image; the area is at least 1 and at most the bbox's;
+//! - the label point is a pixel inside the bbox; the centroid is finite and inside the bbox;
+//! - a class index names a class of the vocabulary and comes with a confidence in 0..=1;
+//! - a whole image names no parent and has the identity transform; a crop names its parent and
+//!   has a finite transform with positive scales; another camera's view names its parent and has
+//!   the identity transform (there is no mapping to apply).
 
+use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
 
-use crate::fields::FieldError;
+use crate::wire::{MessageLayout, RawMessage, WireError};
+use crate::{MessageBuf, MessageKind};
 
-/// Which image the marks were drawn on.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct MarkedImageMsg {
-    /// The source image's frame id (`camera`, `roi/3`).
-    pub frame_id: String,
-    /// The source image's time stamp (ns), shared by its MaskSet and marked image.
-    pub stamp_ns: u64,
-    pub width: u32,
-    pub height: u32,
+const KIND: &str = "mark set";
+
+/// `class_index` of a mark with no class.
+pub const NO_CLASS: u32 = u32::MAX;
+
+/// The highest granularity level (the same as `cellflow/MaskSet`'s).
+pub const MAX_LEVEL: u32 = crate::mask_set::MAX_LEVEL;
+
+/// How the image a mark set is of was taken, relative to a parent image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ViewSource {
+    /// A whole camera image (the global view); no parent.
+    Whole,
+    /// A crop of the parent image around the parent mark, resampled (eqs. 3.8–3.10):
+    /// `parent_from_view` maps its pixels back.
+    Crop,
+    /// Another camera's image of the parent mark's region (an arm camera's local view): no
+    /// pixel mapping to the parent image.
+    Camera,
 }
 
-/// One numbered mark.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct MarkMsg {
-    /// The number drawn on the image, 1..K (eq. 3.15).
+impl ViewSource {
+    fn to_wire(self) -> u32 {
+        match self {
+            ViewSource::Whole => 0,
+            ViewSource::Crop => 1,
+            ViewSource::Camera => 2,
+        }
+    }
+
+    fn from_wire(v: u32) -> Result<ViewSource, WireError> {
+        match v {
+            0 => Ok(ViewSource::Whole),
+            1 => Ok(ViewSource::Crop),
+            2 => Ok(ViewSource::Camera),
+            other => Err(invalid(format!("view source {other} is not 0 (whole), 1 (crop) or 2 (camera)"))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ViewSource::Whole => "whole",
+            ViewSource::Crop => "crop",
+            ViewSource::Camera => "camera",
+        }
+    }
+}
+
+/// Meta block of a mark set.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct MarkSetMeta {
+    pub image_width: u32,
+    pub image_height: u32,
+    pub mark_count: u32,
+    /// The mark of the parent image this view was cut around; 0 for a global view.
+    pub parent_mark_id: u32,
+    /// `[offset_x, offset_y, scale_x, scale_y]`: parent position = offset + scale × view
+    /// position (continuous coordinates; identity unless the view is a crop).
+    pub parent_from_view: [f64; 4],
+    /// [`ViewSource`]: 0 whole image, 1 crop of the parent, 2 another camera.
+    pub view_source: u32,
+    pub reserved: u32,
+}
+
+/// One mark on the wire (56 B, 4-aligned).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct MarkRecord {
+    /// m(g): the number drawn on the image (eq. 3.15).
     pub id: u32,
-    /// Index of the mask in the `cellflow/MaskSet` of the same image.
-    pub mask: u32,
-    /// `[x, y, width, height]` in pixels.
-    pub bbox: [u32; 4],
-    /// Mean pixel position μ_i `[x, y]` (eq. 3.16).
-    pub centroid: [f64; 2],
-    /// Where the number is drawn, a pixel of the mask: the centroid, or the mask's
-    /// distance-transform maximum where the centroid falls outside it.
-    pub label_point: [u32; 2],
-    /// Pixel count.
-    pub area: u64,
-    /// Granularity level 1..=6 of the mask (0 = none given).
+    /// Index of the mask in the `cellflow/MaskSet` of the same source image.
+    pub mask_index: u32,
+    /// Granularity level 1..=6, 0 when none was given.
     pub level: u32,
-    /// Class from `vision/lseg`, when it ran.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub class: Option<String>,
-    /// The class's confidence in [0, 1].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub confidence: Option<f64>,
+    /// Pixels in the mask.
+    pub area: u32,
+    /// `[x_min, y_min, x_max, y_max]`, pixels, max exclusive.
+    pub bbox: [u32; 4],
+    /// μ_i: the mean pixel coordinate (x, y) of the mask (eq. 3.16).
+    pub centroid: [f32; 2],
+    /// The pixel (x, y) where the number is drawn, inside the mask (the centroid, or the
+    /// distance-transform maximum where the centroid falls outside a non-convex mask).
+    pub label_point: [u32; 2],
+    /// Index into the class vocabulary, or [`NO_CLASS`].
+    pub class_index: u32,
+    /// Class confidence in 0..=1; NaN when there is no class.
+    pub confidence: f32,
 }
 
-/// How a fine view was taken.
+impl MarkRecord {
+    /// Whether pixel (x, y) lies inside the bbox.
+    pub fn bbox_contains(&self, x: u32, y: u32) -> bool {
+        let [x0, y0, x1, y1] = self.bbox;
+        x >= x0 && x < x1 && y >= y0 && y < y1
+    }
+}
+
+/// The transform from a view's pixels to its parent image's pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ViewTransform {
+    pub offset: [f64; 2],
+    pub scale: [f64; 2],
+}
+
+impl ViewTransform {
+    pub const IDENTITY: ViewTransform = ViewTransform { offset: [0.0, 0.0], scale: [1.0, 1.0] };
+
+    /// The parent-image position of view pixel (x, y)'s centre (continuous coordinates).
+    pub fn to_parent(&self, x: u32, y: u32) -> [f64; 2] {
+        [self.offset[0] + self.scale[0] * (f64::from(x) + 0.5), self.offset[1] + self.scale[1] * (f64::from(y) + 0.5)]
+    }
+
+    /// The parent pixel that view pixel (x, y)'s centre falls in (may lie outside the parent
+    /// image for a lying transform; callers that index check the bounds).
+    pub fn to_parent_pixel(&self, x: u32, y: u32) -> [i64; 2] {
+        let [px, py] = self.to_parent(x, y);
+        [px.floor() as i64, py.floor() as i64]
+    }
+
+    /// A crop `[x0, y0, x1, y1]` of the parent (max exclusive) shown at `view_width` ×
+    /// `view_height` pixels.
+    pub fn of_crop(crop: [u32; 4], view_width: u32, view_height: u32) -> ViewTransform {
+        let [x0, y0, x1, y1] = crop.map(f64::from);
+        ViewTransform {
+            offset: [x0, y0],
+            scale: [(x1 - x0) / f64::from(view_width.max(1)), (y1 - y0) / f64::from(view_height.max(1))],
+        }
+    }
+
+    fn to_wire(self) -> [f64; 4] {
+        [self.offset[0], self.offset[1], self.scale[0], self.scale[1]]
+    }
+
+    fn from_wire(v: [f64; 4]) -> Result<ViewTransform, WireError> {
+        if !v.iter().all(|x| x.is_finite()) || v[2] <= 0.0 || v[3] <= 0.0 {
+            return Err(invalid(format!("view transform {v:?} is not finite with positive scales")));
+        }
+        Ok(ViewTransform { offset: [v[0], v[1]], scale: [v[2], v[3]] })
+    }
+}
+
+/// A mark as a producer writes it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "source")]
-pub enum FineViewSource {
-    /// A crop of the parent image, `crop = [x, y, width, height]` in parent pixels, resampled
-    /// to the view's size: view pixel (u, v) shows parent pixel
-    /// `(x + (u + 0.5)·width/view_width − 0.5, y + (v + 0.5)·height/view_height − 0.5)`.
-    Crop { crop: [u32; 4] },
-    /// Another camera (an arm camera's local view): no pixel mapping to the parent image.
-    Camera { frame_id: String },
+pub struct Mark {
+    pub id: u32,
+    pub mask_index: u32,
+    pub level: u32,
+    pub area: u32,
+    pub bbox: [u32; 4],
+    pub centroid: [f32; 2],
+    pub label_point: [u32; 2],
+    /// Class name and confidence, when a classifier ran.
+    pub class: Option<(String, f32)>,
 }
 
-/// What a fine view's inventory records about its parent (eqs. 3.8–3.10).
+/// Builder (and owned form) of a `cellflow/MarkSet`. Its serde form is the JSON that
+/// `io/write-files` writes for a mark set (the same fields; [`MarkSet::build`] checks a decoded
+/// one).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FineViewMsg {
-    /// The coarse mark this view refines.
-    pub parent_mark: u32,
-    /// The image that mark is on.
-    pub parent_image: MarkedImageMsg,
-    #[serde(flatten)]
-    pub source: FineViewSource,
+pub struct MarkSet {
+    pub source_id: String,
+    pub timestamp_ns: u64,
+    pub image_width: u32,
+    pub image_height: u32,
+    /// `Some` for a fine view: the parent image's mark it was cut around (or looks at).
+    pub parent_mark_id: Option<u32>,
+    /// Identity unless `view_source` is [`ViewSource::Crop`].
+    pub parent_from_view: ViewTransform,
+    pub view_source: ViewSource,
+    pub marks: Vec<Mark>,
 }
 
-/// `cellflow/MarkSet` on the wire.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct MarkSetMsg {
-    pub image: MarkedImageMsg,
-    /// Present on a fine view's inventory.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fine_view: Option<FineViewMsg>,
-    pub marks: Vec<MarkMsg>,
+impl MarkSet {
+    /// The parent-image position of view pixel (x, y)'s centre: itself for a whole image,
+    /// through the crop transform for a crop, `None` for another camera's view.
+    pub fn parent_position(&self, x: u32, y: u32) -> Option<[f64; 2]> {
+        parent_position(self.view_source, self.parent_from_view, x, y)
+    }
 }
 
-fn invalid(field: String, reason: impl Into<String>) -> FieldError {
-    FieldError::Invalid { field, reason: reason.into() }
+fn parent_position(source: ViewSource, transform: ViewTransform, x: u32, y: u32) -> Option<[f64; 2]> {
+    match source {
+        ViewSource::Whole | ViewSource::Crop => Some(transform.to_parent(x, y)),
+        ViewSource::Camera => None,
+    }
 }
 
-/// A `[x, y, width, height]` box inside a `width`×`height` image, not empty.
-fn check_box(b: [u32; 4], width: u32, height: u32, field: &str) -> Result<(), FieldError> {
-    let [x, y, w, h] = b.map(u64::from);
-    if w == 0 || h == 0 || x + w > width as u64 || y + h > height as u64 {
-        return Err(invalid(field.to_string(), format!("{b:?} is not a box inside the {width}x{height} image")));
+/// The view source, parent and transform agree (see the module's invariants).
+fn check_view(source: ViewSource, parent_mark_id: u32, transform: [f64; 4]) -> Result<ViewTransform, WireError> {
+    let transform = ViewTransform::from_wire(transform)?;
+    let identity = transform == ViewTransform::IDENTITY;
+    match source {
+        ViewSource::Whole if parent_mark_id != 0 => {
+            Err(invalid(format!("a whole image names parent mark {parent_mark_id}; only fine views have a parent")))
+        }
+        ViewSource::Crop | ViewSource::Camera if parent_mark_id == 0 => {
+            Err(invalid(format!("a {} view names no parent mark", source.name())))
+        }
+        ViewSource::Whole | ViewSource::Camera if !identity => Err(invalid(format!(
+            "a {} view has the transform {:?}; only a crop maps to its parent",
+            source.name(),
+            transform.to_wire()
+        ))),
+        _ => Ok(transform),
+    }
+}
+
+fn invalid(what: String) -> WireError {
+    WireError::Invalid { kind: KIND, what }
+}
+
+fn check_record(r: &MarkRecord, width: u32, height: u32, classes: usize) -> Result<(), WireError> {
+    let id = r.id;
+    if id == 0 {
+        return Err(invalid("mark id 0; ids start at 1".into()));
+    }
+    if r.level > MAX_LEVEL {
+        return Err(invalid(format!("mark {id}: level {} is not 0..={MAX_LEVEL}", r.level)));
+    }
+    let [x0, y0, x1, y1] = r.bbox;
+    if x0 >= x1 || y0 >= y1 || x1 > width || y1 > height {
+        return Err(invalid(format!("mark {id}: bbox {:?} is empty or outside the {width}x{height} image", r.bbox)));
+    }
+    let bbox_area = u64::from(x1 - x0) * u64::from(y1 - y0);
+    if r.area == 0 || u64::from(r.area) > bbox_area {
+        return Err(invalid(format!("mark {id}: area {} is not within 1..={bbox_area} (its bbox)", r.area)));
+    }
+    let [lx, ly] = r.label_point;
+    if !r.bbox_contains(lx, ly) {
+        return Err(invalid(format!("mark {id}: label point ({lx}, {ly}) is outside its bbox {:?}", r.bbox)));
+    }
+    let [cx, cy] = r.centroid;
+    let inside =
+        cx.is_finite() && cy.is_finite() && cx >= x0 as f32 && cx <= x1 as f32 && cy >= y0 as f32 && cy <= y1 as f32;
+    if !inside {
+        return Err(invalid(format!("mark {id}: centroid ({cx}, {cy}) is not finite inside its bbox")));
+    }
+    if r.class_index != NO_CLASS {
+        if r.class_index as usize >= classes {
+            return Err(invalid(format!("mark {id}: class {} of a vocabulary of {classes}", r.class_index)));
+        }
+        if !(r.confidence.is_finite() && (0.0..=1.0).contains(&r.confidence)) {
+            return Err(invalid(format!("mark {id}: class confidence {} is not in 0..=1", r.confidence)));
+        }
     }
     Ok(())
 }
 
-impl MarkSetMsg {
-    /// Checks what a consumer relies on: ids 1..K in order with areas not increasing (eq.
-    /// 3.15), mask indices unique, boxes inside the image, centroids finite and inside their
-    /// box, label points inside their box, confidences in [0, 1], the fine view's crop inside
-    /// its parent image.
-    pub fn validate(&self) -> Result<(), FieldError> {
-        let (w, h) = (self.image.width, self.image.height);
-        let mut masks = std::collections::HashSet::with_capacity(self.marks.len());
-        for (i, m) in self.marks.iter().enumerate() {
-            let field = |rest: &str| format!("marks[{i}].{rest}");
-            if m.id as u64 != i as u64 + 1 {
-                return Err(invalid(field("id"), format!("{} where {} was due (ids are 1..K in order)", m.id, i + 1)));
-            }
-            if i > 0 && m.area > self.marks[i - 1].area {
-                return Err(invalid(field("area"), format!("{} is larger than mark {}'s", m.area, i)));
-            }
-            if !masks.insert(m.mask) {
-                return Err(invalid(field("mask"), format!("mask {} has two marks", m.mask)));
-            }
-            check_box(m.bbox, w, h, &field("bbox"))?;
-            let [bx, by, bw, bh] = m.bbox.map(f64::from);
-            if m.area == 0 || m.area > (m.bbox[2] as u64) * (m.bbox[3] as u64) {
-                return Err(invalid(field("area"), format!("{} pixels do not fit its box", m.area)));
-            }
-            let [cx, cy] = m.centroid;
-            if !(cx.is_finite() && cy.is_finite()) {
-                return Err(FieldError::NonFinite { field: field("centroid") });
-            }
-            if !(cx >= bx && cx <= bx + bw - 1.0 && cy >= by && cy <= by + bh - 1.0) {
-                return Err(invalid(field("centroid"), format!("{:?} is outside its box", m.centroid)));
-            }
-            let [lx, ly] = m.label_point;
-            if !(lx >= m.bbox[0] && lx < m.bbox[0] + m.bbox[2] && ly >= m.bbox[1] && ly < m.bbox[1] + m.bbox[3]) {
-                return Err(invalid(field("label_point"), format!("{:?} is outside its box", m.label_point)));
-            }
-            if m.level > crate::mask_set::MAX_LEVEL {
-                return Err(invalid(field("level"), format!("{} is above {}", m.level, crate::mask_set::MAX_LEVEL)));
-            }
-            if m.class.as_deref().is_some_and(str::is_empty) {
-                return Err(invalid(field("class"), "is empty"));
-            }
-            if let Some(c) = m.confidence
-                && !(c.is_finite() && (0.0..=1.0).contains(&c))
-            {
-                return Err(invalid(field("confidence"), format!("{c} is not in [0, 1]")));
-            }
+fn check_all(records: &[MarkRecord], width: u32, height: u32, classes: usize) -> Result<(), WireError> {
+    let mut ids: Vec<u32> = Vec::with_capacity(records.len());
+    for r in records {
+        check_record(r, width, height, classes)?;
+        ids.push(r.id);
+    }
+    ids.sort_unstable();
+    if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+        return Err(invalid(format!("mark id {} appears twice", w[0])));
+    }
+    Ok(())
+}
+
+impl MarkSet {
+    /// Checks every invariant and writes the message.
+    pub fn build(&self) -> Result<MessageBuf, WireError> {
+        let mut classes: Vec<&str> = Vec::new();
+        let mut records = Vec::with_capacity(self.marks.len());
+        for mark in &self.marks {
+            let (class_index, confidence) = match &mark.class {
+                Some((name, confidence)) => {
+                    if name.is_empty() || name.contains('\n') {
+                        return Err(invalid(format!(
+                            "mark {}: class name {name:?} is empty or has a newline",
+                            mark.id
+                        )));
+                    }
+                    let index = match classes.iter().position(|c| c == name) {
+                        Some(i) => i,
+                        None => {
+                            classes.push(name);
+                            classes.len() - 1
+                        }
+                    };
+                    (index as u32, *confidence)
+                }
+                None => (NO_CLASS, f32::NAN),
+            };
+            records.push(MarkRecord {
+                id: mark.id,
+                mask_index: mark.mask_index,
+                level: mark.level,
+                area: mark.area,
+                bbox: mark.bbox,
+                centroid: mark.centroid,
+                label_point: mark.label_point,
+                class_index,
+                confidence,
+            });
         }
-        if let Some(view) = &self.fine_view {
-            let p = &view.parent_image;
-            if view.parent_mark == 0 {
-                return Err(invalid("fine_view.parent_mark".into(), "mark ids start at 1"));
-            }
-            if let FineViewSource::Crop { crop } = view.source {
-                check_box(crop, p.width, p.height, "fine_view.crop")?;
-            }
+        check_all(&records, self.image_width, self.image_height, classes.len())?;
+        if self.parent_mark_id == Some(0) {
+            return Err(invalid("parent mark id 0; ids start at 1".into()));
         }
-        Ok(())
+        let parent_mark_id = self.parent_mark_id.unwrap_or(0);
+        let transform = check_view(self.view_source, parent_mark_id, self.parent_from_view.to_wire())?;
+        let meta = MarkSetMeta {
+            image_width: self.image_width,
+            image_height: self.image_height,
+            mark_count: records.len() as u32,
+            parent_mark_id,
+            parent_from_view: transform.to_wire(),
+            view_source: self.view_source.to_wire(),
+            reserved: 0,
+        };
+        let class_text = classes.join("\n");
+        Ok(MessageLayout::build_from_parts(
+            MessageKind::MarkSet,
+            bytemuck::bytes_of(&meta),
+            self.timestamp_ns,
+            &[self.source_id.as_bytes(), bytemuck::cast_slice(&records), class_text.as_bytes()],
+        ))
     }
 }
 
-impl FineViewMsg {
-    /// The parent-image position of view pixel `(u, v)` of a `view_width`×`view_height` view,
-    /// for a crop (`None` for another camera's view).
-    pub fn parent_point(&self, u: f64, v: f64, view_width: u32, view_height: u32) -> Option<[f64; 2]> {
-        let FineViewSource::Crop { crop: [x, y, w, h] } = self.source else { return None };
-        let sx = w as f64 / view_width.max(1) as f64;
-        let sy = h as f64 / view_height.max(1) as f64;
-        Some([x as f64 + (u + 0.5) * sx - 0.5, y as f64 + (v + 0.5) * sy - 0.5])
+/// A checked view of a `cellflow/MarkSet` message: every invariant of the module holds.
+#[derive(Clone, Debug)]
+pub struct MarkSetView<'a> {
+    pub source_id: &'a str,
+    pub timestamp_ns: u64,
+    pub image_width: u32,
+    pub image_height: u32,
+    pub parent_mark_id: Option<u32>,
+    pub parent_from_view: ViewTransform,
+    pub view_source: ViewSource,
+    pub marks: &'a [MarkRecord],
+    pub classes: Vec<&'a str>,
+}
+
+impl<'a> MarkSetView<'a> {
+    pub fn parse(msg: &'a MessageBuf) -> Result<MarkSetView<'a>, WireError> {
+        let raw = RawMessage::parse(msg.bytes())?;
+        let meta: MarkSetMeta = raw.expect(MessageKind::MarkSet, 3)?;
+        let source_id = raw.section_str(0, KIND)?;
+        let marks: &[MarkRecord] = raw.section_slice(1, KIND)?;
+        if marks.len() != meta.mark_count as usize {
+            return Err(WireError::BadShape {
+                kind: "cellflow/MarkSet",
+                what: "marks",
+                expected: u64::from(meta.mark_count),
+                found: marks.len() as u64,
+            });
+        }
+        let class_text = raw.section_str(2, KIND)?;
+        let classes: Vec<&str> = if class_text.is_empty() { vec![] } else { class_text.split('\n').collect() };
+        if classes.iter().any(|c| c.is_empty()) {
+            return Err(invalid("an empty class name in the vocabulary".into()));
+        }
+        check_all(marks, meta.image_width, meta.image_height, classes.len())?;
+        let view_source = ViewSource::from_wire(meta.view_source)?;
+        let parent_from_view = check_view(view_source, meta.parent_mark_id, meta.parent_from_view)?;
+        Ok(MarkSetView {
+            source_id,
+            timestamp_ns: raw.timestamp_ns(),
+            image_width: meta.image_width,
+            image_height: meta.image_height,
+            parent_mark_id: (meta.parent_mark_id != 0).then_some(meta.parent_mark_id),
+            parent_from_view,
+            view_source,
+            marks,
+            classes,
+        })
+    }
+
+    /// As [`MarkSet::parent_position`].
+    pub fn parent_position(&self, x: u32, y: u32) -> Option<[f64; 2]> {
+        parent_position(self.view_source, self.parent_from_view, x, y)
+    }
+
+    /// The mark with id `id`.
+    pub fn mark(&self, id: u32) -> Option<&'a MarkRecord> {
+        self.marks.iter().find(|m| m.id == id)
+    }
+
+    /// The class name and confidence of `mark`, if it has one.
+    pub fn class_of(&self, mark: &MarkRecord) -> Option<(&'a str, f32)> {
+        (mark.class_index != NO_CLASS).then(|| (self.classes[mark.class_index as usize], mark.confidence))
+    }
+
+    /// The owned form (for planners that keep an inventory past the message).
+    pub fn to_owned(&self) -> MarkSet {
+        MarkSet {
+            source_id: self.source_id.to_string(),
+            timestamp_ns: self.timestamp_ns,
+            image_width: self.image_width,
+            image_height: self.image_height,
+            parent_mark_id: self.parent_mark_id,
+            parent_from_view: self.parent_from_view,
+            view_source: self.view_source,
+            marks: self
+                .marks
+                .iter()
+                .map(|r| Mark {
+                    id: r.id,
+                    mask_index: r.mask_index,
+                    level: r.level,
+                    area: r.area,
+                    bbox: r.bbox,
+                    centroid: r.centroid,
+                    label_point: r.label_point,
+                    class: self.class_of(r).map(|(c, p)| (c.to_string(), p)),
+                })
+                .collect(),
+        }
     }
 }
 
@@ -171,72 +455,121 @@ impl FineViewMsg {
 mod tests {
     use super::*;
 
-    pub(crate) fn sample() -> MarkSetMsg {
-        let mark = |id: u32, area: u64| MarkMsg {
-            id,
-            mask: id - 1,
-            bbox: [10, 20, 30, 40],
-            centroid: [24.5, 39.0],
-            label_point: [24, 39],
-            area,
-            level: 4,
-            class: (id == 1).then(|| "workstation".to_string()),
-            confidence: (id == 1).then_some(0.8),
-        };
-        MarkSetMsg {
-            image: MarkedImageMsg { frame_id: "roi/2".into(), stamp_ns: 5, width: 64, height: 64 },
-            fine_view: Some(FineViewMsg {
-                parent_mark: 2,
-                parent_image: MarkedImageMsg { frame_id: "camera".into(), stamp_ns: 5, width: 640, height: 480 },
-                source: FineViewSource::Crop { crop: [100, 50, 32, 32] },
-            }),
-            marks: vec![mark(1, 900), mark(2, 900), mark(3, 12)],
+    pub(crate) fn sample() -> MarkSet {
+        MarkSet {
+            source_id: "global".into(),
+            timestamp_ns: 9,
+            image_width: 64,
+            image_height: 48,
+            parent_mark_id: None,
+            parent_from_view: ViewTransform::IDENTITY,
+            view_source: ViewSource::Whole,
+            marks: vec![
+                Mark {
+                    id: 1,
+                    mask_index: 0,
+                    level: 4,
+                    area: 600,
+                    bbox: [0, 0, 40, 20],
+                    centroid: [19.5, 9.5],
+                    label_point: [19, 9],
+                    class: Some(("robot arm".into(), 0.8)),
+                },
+                Mark {
+                    id: 2,
+                    mask_index: 1,
+                    level: 4,
+                    area: 100,
+                    bbox: [50, 30, 60, 40],
+                    centroid: [54.5, 34.5],
+                    label_point: [54, 34],
+                    class: None,
+                },
+            ],
         }
     }
 
     #[test]
-    fn a_good_inventory_passes_and_round_trips() {
-        let m = sample();
-        m.validate().unwrap();
-        let json = serde_json::to_string(&m).unwrap();
-        assert!(json.contains(r#""source":"crop""#), "{json}");
-        let back: MarkSetMsg = serde_json::from_str(&json).unwrap();
-        assert_eq!(back, m);
+    fn round_trip_keeps_every_field() {
+        let set = sample();
+        let msg = set.build().unwrap();
+        let view = MarkSetView::parse(&msg).unwrap();
+        assert_eq!(view.to_owned(), set);
+        assert_eq!(view.class_of(view.mark(1).unwrap()), Some(("robot arm", 0.8)));
+        assert_eq!(view.class_of(view.mark(2).unwrap()), None);
+        assert!(view.mark(3).is_none());
+        assert_eq!(std::mem::size_of::<MarkRecord>(), 56);
     }
 
     #[test]
-    fn crop_mapping_is_the_resampling_inverse() {
-        let view = sample().fine_view.unwrap();
-        // A 32-pixel crop shown at 64 pixels: view pixels 0 and 1 straddle parent pixel 100.
-        assert_eq!(view.parent_point(0.5, 0.5, 64, 64), Some([100.0, 50.0]));
-        assert_eq!(view.parent_point(63.0, 63.0, 64, 64), Some([131.25, 81.25]));
-    }
-
-    #[test]
-    fn each_bad_field_is_named() {
-        type Break = Box<dyn Fn(&mut MarkSetMsg)>;
-        let cases: Vec<(&str, Break)> = vec![
-            ("marks[1].id", Box::new(|m| m.marks[1].id = 7)),
-            ("marks[2].area", Box::new(|m| m.marks[2].area = 5000)),
-            ("marks[1].mask", Box::new(|m| m.marks[1].mask = 0)),
-            ("marks[0].bbox", Box::new(|m| m.marks[0].bbox = [60, 0, 10, 10])),
-            ("marks[0].centroid", Box::new(|m| m.marks[0].centroid = [f64::INFINITY, 0.0])),
-            ("marks[0].centroid", Box::new(|m| m.marks[0].centroid = [5.0, 39.0])),
-            ("marks[0].label_point", Box::new(|m| m.marks[0].label_point = [0, 0])),
-            ("marks[0].confidence", Box::new(|m| m.marks[0].confidence = Some(1.5))),
-            ("marks[0].class", Box::new(|m| m.marks[0].class = Some(String::new()))),
-            ("marks[0].level", Box::new(|m| m.marks[0].level = 9)),
+    fn the_builder_refuses_what_the_view_would() {
+        let cases: Vec<(&str, Box<dyn Fn(&mut MarkSet)>)> = vec![
+            ("id 0", Box::new(|s| s.marks[0].id = 0)),
+            ("a repeated id", Box::new(|s| s.marks[1].id = 1)),
+            ("level 7", Box::new(|s| s.marks[0].level = 7)),
+            ("a bbox past the image", Box::new(|s| s.marks[0].bbox = [0, 0, 65, 20])),
+            ("an empty bbox", Box::new(|s| s.marks[0].bbox = [5, 0, 5, 20])),
+            ("area 0", Box::new(|s| s.marks[0].area = 0)),
+            ("an area beyond the bbox", Box::new(|s| s.marks[1].area = 101)),
+            ("a label point outside the bbox", Box::new(|s| s.marks[1].label_point = [49, 34])),
+            ("a NaN centroid", Box::new(|s| s.marks[0].centroid = [f32::NAN, 1.0])),
+            ("a confidence of 2", Box::new(|s| s.marks[0].class = Some(("x".into(), 2.0)))),
+            ("a class with a newline", Box::new(|s| s.marks[0].class = Some(("a\nb".into(), 0.5)))),
+            ("a zero scale", Box::new(|s| s.parent_from_view.scale = [0.0, 1.0])),
+            ("parent mark 0", Box::new(|s| s.parent_mark_id = Some(0))),
+            ("a whole image with a parent", Box::new(|s| s.parent_mark_id = Some(2))),
+            ("a crop without a parent", Box::new(|s| s.view_source = ViewSource::Crop)),
             (
-                "fine_view.crop",
-                Box::new(|m| m.fine_view.as_mut().unwrap().source = FineViewSource::Crop { crop: [630, 0, 20, 20] }),
+                "a camera view with a transform",
+                Box::new(|s| {
+                    s.view_source = ViewSource::Camera;
+                    s.parent_mark_id = Some(2);
+                    s.parent_from_view.offset = [3.0, 0.0];
+                }),
             ),
-            ("fine_view.parent_mark", Box::new(|m| m.fine_view.as_mut().unwrap().parent_mark = 0)),
         ];
-        for (field, break_it) in cases {
-            let mut m = sample();
-            break_it(&mut m);
-            let err = m.validate().unwrap_err().to_string();
-            assert!(err.starts_with(field), "{field}: {err}");
+        for (what, change) in cases {
+            let mut set = sample();
+            change(&mut set);
+            assert!(set.build().is_err(), "{what} was accepted");
         }
+        let empty = MarkSet { image_width: 0, image_height: 0, marks: vec![], ..sample() };
+        assert_eq!(MarkSetView::parse(&empty.build().unwrap()).unwrap().marks.len(), 0);
+    }
+
+    #[test]
+    fn a_fine_view_maps_its_pixels_back_to_the_parent() {
+        let transform = ViewTransform { offset: [100.0, 50.0], scale: [0.5, 0.5] };
+        let fine =
+            MarkSet { parent_mark_id: Some(3), parent_from_view: transform, view_source: ViewSource::Crop, ..sample() };
+        let msg = fine.build().unwrap();
+        let view = MarkSetView::parse(&msg).unwrap();
+        assert_eq!(view.parent_mark_id, Some(3));
+        assert_eq!(view.parent_from_view.to_parent(0, 0), [100.25, 50.25]);
+        assert_eq!(view.parent_position(1, 1), Some([100.75, 50.75]));
+        assert_eq!(view.parent_from_view.to_parent_pixel(1, 1), [100, 50]);
+    }
+
+    #[test]
+    fn a_crop_transform_is_the_resampling_inverse() {
+        // A 32-pixel crop at (100, 50) shown at 64 pixels: view pixels 0 and 1 both lie in
+        // parent pixel 100, view pixel 63 in parent pixel 131.
+        let t = ViewTransform::of_crop([100, 50, 132, 82], 64, 64);
+        assert_eq!(t.to_parent_pixel(0, 0), [100, 50]);
+        assert_eq!(t.to_parent_pixel(1, 1), [100, 50]);
+        assert_eq!(t.to_parent_pixel(63, 63), [131, 81]);
+        assert_eq!(t.to_parent(63, 63), [131.75, 81.75]);
+    }
+
+    #[test]
+    fn another_cameras_view_has_a_parent_and_no_mapping() {
+        let local = MarkSet { parent_mark_id: Some(1), view_source: ViewSource::Camera, ..sample() };
+        let msg = local.build().unwrap();
+        let view = MarkSetView::parse(&msg).unwrap();
+        assert_eq!((view.view_source, view.parent_mark_id), (ViewSource::Camera, Some(1)));
+        assert_eq!(view.parent_position(3, 3), None);
+        assert_eq!(view.to_owned(), local);
+        let whole = sample();
+        assert_eq!(whole.parent_position(3, 4), Some([3.5, 4.5]));
     }
 }

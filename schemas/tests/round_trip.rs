@@ -42,6 +42,7 @@ fn type_names_are_stable() {
             "cellflow/Tick",
             "cellflow/Structured",
             "cellflow/Mesh",
+            "cellflow/MarkSet",
             "cellflow/MaskSet",
             "cellflow/EncodedImage"
         ]

@@ -14,13 +14,14 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use cellflow_api::{MessageBuf, QueuePolicy};
-use cellflow_engine::executor::{EdgeReceiver, StopSignal, edge};
+use cellflow_engine::executor::{EdgeReceiver, edge};
+use cellflow_engine::stop_signal::StopSignal;
 use cellflow_schemas::{Encoding, Image, ImageView, monotonic_ns};
 use serde::Serialize;
 
 use crate::bench_stats::{Latency, human, summarize};
 
-/// Latency target at every payload size, in microseconds (issue 2, item 10).
+/// Latency target at every payload size, in microseconds.
 const TARGET_P50_US: f64 = 10.0;
 /// Throughput target at 64 B, messages per second.
 const TARGET_SMALL_MSGS_PER_S: f64 = 1e6;

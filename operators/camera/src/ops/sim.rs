@@ -56,7 +56,7 @@ impl Operator for SimCamera {
         .param(ParamSpec::required("scene", ParamType::Path, "scene YAML (see graphs/scenes/cell.yaml)"))
         .param(ParamSpec::with_default(
             "frames",
-            ParamType::Int { min: Some(0), max: None },
+            ParamType::Int { min: Some(0), max: Some(1_000_000) },
             0i64,
             "frames to render; 0 = the scene's camera.frames",
         ))
@@ -117,13 +117,13 @@ impl Operator for SimCamera {
                 vec![pose; frames]
             }
         };
-        let fps = params.f64("fps").unwrap_or(0.0);
+        let period = params.rate_period("fps")?;
         Ok(SimCamera {
             poses,
             instances: matches!(params.bool("ground_truth"), Ok(true)),
             scene,
             next: 0,
-            period: (fps > 0.0).then(|| Duration::from_secs_f64(1.0 / fps)),
+            period,
             started: None,
         })
     }

@@ -15,6 +15,7 @@
 //! | `Pose` | TUM line appended to `poses.txt` |
 //! | `CameraInfo` | JSON in Open3D's intrinsics form, plus the distortion |
 //! | `EncodedImage` | its bytes, `.png` or `.jpg` |
+//! | `MarkSet` | pretty JSON of the inventory (`MarkSet`'s serde form) |
 //!
 //! Layout `sequence` writes `DIR/<input>/<counter:06>.<ext>` (one file per message);
 //! `latest` overwrites `DIR/<input>.<ext>` (final artefacts like a mesh), through a temporary
@@ -25,8 +26,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use cellflow_api::schemas::{
-    CameraInfoView, EncodedImageView, Encoding, ImageRef, ImageView, MeshView, MessageKind, PointCloudView, PoseView,
-    RgbdFrameView, StructuredView, TextView,
+    CameraInfoView, EncodedImageView, Encoding, ImageRef, ImageView, MarkSetView, MeshView, MessageKind,
+    PointCloudView, PoseView, RgbdFrameView, StructuredView, TextView,
 };
 use cellflow_api::{
     InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec, ParamType,
@@ -330,6 +331,14 @@ impl Operator for WriteFiles {
                 let path = self.target(name, count, view.format.extension())?;
                 self.write_bytes(&path, |out| out.write_all(view.data))?;
             }
+            MessageKind::MarkSet => {
+                let inventory = MarkSetView::parse(msg)?.to_owned();
+                let path = self.target(name, count, "json")?;
+                self.write_bytes(&path, |out| {
+                    serde_json::to_writer_pretty(&mut *out, &inventory)?;
+                    out.write_all(b"\n")
+                })?;
+            }
             MessageKind::CameraInfo => {
                 let view = CameraInfoView::parse(msg)?;
                 let k = view.intrinsics;
@@ -522,6 +531,38 @@ mod tests {
         .unwrap();
         feed(&mut op, "marked", 0, &msg).unwrap();
         assert_eq!(std::fs::read(dir.path().join("marked.jpg")).unwrap(), jpeg);
+    }
+
+    #[test]
+    fn mark_sets_are_written_as_json_that_builds_again() {
+        use cellflow_api::schemas::{Mark, MarkSet, ViewSource, ViewTransform};
+        let dir = tempfile::tempdir().unwrap();
+        let mut op = writer(dir.path(), "latest", &["marks"]);
+        let set = MarkSet {
+            source_id: "roi/2".into(),
+            timestamp_ns: 5,
+            image_width: 20,
+            image_height: 10,
+            parent_mark_id: Some(2),
+            parent_from_view: ViewTransform { offset: [40.0, 8.0], scale: [0.5, 0.5] },
+            view_source: ViewSource::Crop,
+            marks: vec![Mark {
+                id: 1,
+                mask_index: 0,
+                level: 6,
+                area: 30,
+                bbox: [2, 2, 8, 7],
+                centroid: [4.5, 4.0],
+                label_point: [4, 4],
+                class: Some(("gear".into(), 0.75)),
+            }],
+        };
+        feed(&mut op, "marks", 0, &set.build().unwrap()).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("marks.json")).unwrap();
+        assert!(text.contains("\"view_source\": \"crop\""), "{text}");
+        let back: MarkSet = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, set);
+        back.build().unwrap();
     }
 
     #[test]

@@ -22,7 +22,7 @@ pub mod encode;
 pub mod font;
 pub mod morphology;
 
-use cellflow_schemas::{MarkMsg, MaskSetView};
+use cellflow_schemas::{Mark, MaskSetView};
 
 use font::DigitFont;
 use morphology::BitWindow;
@@ -100,12 +100,39 @@ pub enum MarkError {
     Pixels { width: usize, height: usize, expected: usize, found: usize },
     #[error("{found} classes for {masks} masks")]
     Classes { masks: usize, found: usize },
+    #[error("mark {id} names mask {mask} of {masks}")]
+    NoMask { id: u32, mask: u32, masks: usize },
+    #[error("{marks} marks do not fit a 16-bit label image (at most 65535)")]
+    TooManyMarks { marks: usize },
+}
+
+/// A label image of `marks` over `masks` (row-major, `masks.width × masks.height`): each pixel
+/// holds the id of the mark covering it, 0 where none does. Where masks overlap the smaller
+/// mark (the higher id, eq. 3.15) wins, as its edges are drawn last too.
+pub fn mark_label_image(masks: &MaskSetView<'_>, marks: &[Mark]) -> Result<Vec<u16>, MarkError> {
+    if marks.len() > u16::MAX as usize {
+        return Err(MarkError::TooManyMarks { marks: marks.len() });
+    }
+    let width = masks.width as usize;
+    let mut ids = vec![0u16; width * masks.height as usize];
+    let mut order: Vec<&Mark> = marks.iter().collect();
+    order.sort_by_key(|m| m.id);
+    for mark in order {
+        let (Ok(id), true) = (u16::try_from(mark.id), (mark.mask_index as usize) < masks.len()) else {
+            return Err(MarkError::NoMask { id: mark.id, mask: mark.mask_index, masks: masks.len() });
+        };
+        masks.for_each_span(mark.mask_index as usize, |y, a, b| {
+            ids[y as usize * width + a as usize..y as usize * width + b as usize].fill(id);
+        });
+    }
+    Ok(ids)
 }
 
 /// What was drawn: the inventory and where each label box went (`[x, y, width, height]`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rendered {
-    pub marks: Vec<MarkMsg>,
+    /// The marks in id order, as `cellflow/MarkSet` holds them (boxes `[x0, y0, x1, y1]`).
+    pub marks: Vec<Mark>,
     pub label_boxes: Vec<[i64; 4]>,
 }
 
@@ -205,16 +232,16 @@ impl MarkRenderer {
                 self.mask.deepest_point([cx, cy]).unwrap_or([record.inside[0] as i64, record.inside[1] as i64])
             };
             let class = classes.get(i).and_then(Option::as_ref);
-            marks.push(MarkMsg {
+            let [x, y, w, h] = record.bbox;
+            marks.push(Mark {
                 id,
-                mask: i as u32,
-                bbox: record.bbox,
-                centroid: [cx, cy],
-                label_point: [label_point[0] as u32, label_point[1] as u32],
-                area: record.area as u64,
+                mask_index: i as u32,
                 level: record.level,
-                class: class.map(|c| c.class.clone()),
-                confidence: class.map(|c| c.confidence),
+                area: record.area,
+                bbox: [x, y, x + w, y + h],
+                centroid: [cx as f32, cy as f32],
+                label_point: [label_point[0] as u32, label_point[1] as u32],
+                class: class.map(|c| (c.class.clone(), c.confidence as f32)),
             });
         }
         let px = label_px(width, height, options.label_scale);
@@ -260,7 +287,7 @@ fn label_padding(px: f32) -> i64 {
 }
 
 /// The label boxes, placed as the module doc says.
-fn place_labels(marks: &[MarkMsg], font: &DigitFont, width: usize, height: usize) -> Vec<[i64; 4]> {
+fn place_labels(marks: &[Mark], font: &DigitFont, width: usize, height: usize) -> Vec<[i64; 4]> {
     let pad = label_padding(font.px);
     let cell = (font.px as i64 * 2).max(8);
     let (cols, rows) = ((width as i64 / cell + 1) as usize, (height as i64 / cell + 1) as usize);

@@ -60,32 +60,42 @@ fn ids_are_one_to_k_by_area_and_label_points_are_inside() {
     let (_, rendered) = render(&msg, &RenderOptions::default());
     let ids: Vec<u32> = rendered.marks.iter().map(|m| m.id).collect();
     assert_eq!(ids, vec![1, 2, 3, 4, 5]);
-    let areas: Vec<u64> = rendered.marks.iter().map(|m| m.area).collect();
+    let areas: Vec<u32> = rendered.marks.iter().map(|m| m.area).collect();
     assert!(areas.windows(2).all(|a| a[0] >= a[1]), "{areas:?}");
-    let mut masks_seen: Vec<u32> = rendered.marks.iter().map(|m| m.mask).collect();
+    let mut masks_seen: Vec<u32> = rendered.marks.iter().map(|m| m.mask_index).collect();
     masks_seen.sort();
     assert_eq!(masks_seen, vec![0, 1, 2, 3, 4]);
     for m in &rendered.marks {
         let [x, y] = m.label_point;
-        assert!(view.contains(m.mask as usize, x, y), "mark {} label {:?} is outside its mask", m.id, m.label_point);
+        assert!(
+            view.contains(m.mask_index as usize, x, y),
+            "mark {} label {:?} is outside its mask",
+            m.id,
+            m.label_point
+        );
     }
     // The L's and the ring's centroids are outside them: their label points moved inside.
     for mask in [2usize, 3] {
-        let m = rendered.marks.iter().find(|m| m.mask == mask as u32).unwrap();
+        let m = rendered.marks.iter().find(|m| m.mask_index == mask as u32).unwrap();
         let [cx, cy] = m.centroid;
         assert!(!view.contains(mask, cx.round() as u32, cy.round() as u32));
     }
-    let inventory = cellflow_schemas::MarkSetMsg {
-        image: cellflow_schemas::MarkedImageMsg {
-            frame_id: "t".into(),
-            stamp_ns: 3,
-            width: W as u32,
-            height: H as u32,
-        },
-        fine_view: None,
+    // Boxes are the masks' boxes as [x0, y0, x1, y1]; the inventory passes the MarkSet checks.
+    for m in &rendered.marks {
+        let [x, y, w, h] = view.masks[m.mask_index as usize].bbox;
+        assert_eq!(m.bbox, [x, y, x + w, y + h]);
+    }
+    let inventory = cellflow_schemas::MarkSet {
+        source_id: "t".into(),
+        timestamp_ns: 3,
+        image_width: W as u32,
+        image_height: H as u32,
+        parent_mark_id: None,
+        parent_from_view: cellflow_schemas::ViewTransform::IDENTITY,
+        view_source: cellflow_schemas::ViewSource::Whole,
         marks: rendered.marks.clone(),
     };
-    inventory.validate().unwrap();
+    inventory.build().unwrap();
 }
 
 #[test]
@@ -164,12 +174,12 @@ fn highlighted_classes_get_bold_edges_and_the_palette_is_fixed() {
     let count_colour = |image: &[[u8; 3]], c: [u8; 3]| image.iter().filter(|&&p| p == c).count();
     let mut plain = picture(W, H);
     let r = MarkRenderer::new().render(&mut plain, W, H, &view, &classes, &RenderOptions::default()).unwrap();
-    let disc_id = r.marks.iter().find(|m| m.mask == 1).unwrap().id;
+    let disc_id = r.marks.iter().find(|m| m.mask_index == 1).unwrap().id;
     let options = RenderOptions { highlight: vec!["agv".into()], ..RenderOptions::default() };
     let mut bold = picture(W, H);
     let rb = MarkRenderer::new().render(&mut bold, W, H, &view, &classes, &options).unwrap();
     assert!(count_colour(&bold, mark_colour(disc_id)) > count_colour(&plain, mark_colour(disc_id)) + 100);
-    assert_eq!(rb.marks[disc_id as usize - 1].class.as_deref(), Some("agv"));
+    assert_eq!(rb.marks[disc_id as usize - 1].class, Some(("agv".to_string(), 0.9)));
     assert_eq!(mark_colour(1), PALETTE[0]);
     assert_eq!(mark_colour(21), PALETTE[0]);
     // The same input renders the same bytes.
@@ -245,4 +255,25 @@ fn golden_marks() {
     check_golden("marks_edges_labels.png", &image, W, H);
     let (filled, _) = render(&msg, &RenderOptions { fill_opacity: 0.4, ..RenderOptions::default() });
     check_golden("marks_filled.png", &filled, W, H);
+}
+
+#[test]
+fn the_label_image_names_each_mark_inside_its_mask() {
+    let msg = masks();
+    let view = MaskSetView::parse(&msg).unwrap();
+    let (_, rendered) = render(&msg, &RenderOptions::default());
+    let ids = mark_label_image(&view, &rendered.marks).unwrap();
+    for m in &rendered.marks {
+        let [x, y] = m.label_point;
+        assert_eq!(ids[y as usize * W + x as usize] as u32, m.id, "mark {}", m.id);
+    }
+    // Every labelled pixel lies in the mask its id names.
+    for (i, &id) in ids.iter().enumerate() {
+        if id != 0 {
+            let mask = rendered.marks[id as usize - 1].mask_index as usize;
+            assert!(view.contains(mask, (i % W) as u32, (i / W) as u32));
+        }
+    }
+    let bad = Mark { mask_index: 9, ..rendered.marks[0].clone() };
+    assert!(matches!(mark_label_image(&view, &[bad]), Err(MarkError::NoMask { mask: 9, .. })));
 }

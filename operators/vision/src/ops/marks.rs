@@ -1,11 +1,11 @@
 //! `vision/marks`: the Set-of-Mark renderer (eqs. 3.15–3.18, [`crate::marks`]). It joins an
 //! image and its `cellflow/MaskSet` by time stamp (and a class map, when one is wired), draws
-//! numbered marks, and emits the marked image, the `cellflow/MarkSet` inventory and, on request,
-//! a PNG or JPEG of the marked image for clients outside cellflow.
+//! numbered marks, and emits the marked image, the `cellflow/MarkSet` inventory, a label image of
+//! the marks (pixel = mark id) and, on request, a PNG or JPEG of the marked image for clients
+//! outside cellflow.
 
 use cellflow_api::schemas::{
-    EncodedImage, Encoding, Image, ImageFormat, ImageView, MarkSetMsg, MarkedImageMsg, MaskSetView, Structured,
-    type_names,
+    EncodedImage, Encoding, Image, ImageFormat, ImageView, MarkSet, MaskSetView, ViewSource, ViewTransform, type_names,
 };
 use cellflow_api::{
     InitContext, Input, ListLen, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec,
@@ -15,7 +15,7 @@ use cellflow_api::{
 use crate::image_input::ColourImage;
 use crate::marks::classes::classes_from_map;
 use crate::marks::encode::encode;
-use crate::marks::{MarkRenderer, RenderOptions};
+use crate::marks::{MarkRenderer, RenderOptions, mark_label_image};
 use crate::stamp_pairs::StampPairs;
 
 const ENCODINGS: &[&str] = &["none", "png", "jpeg"];
@@ -61,6 +61,11 @@ impl Operator for Marks {
         )
         .output(PortSpec::new("marked", PortType::Named(type_names::IMAGE), "the marked image (rgb8)"))
         .output(PortSpec::new("marks", PortType::Named(type_names::MARK_SET), "the inventory the planner sees"))
+        .output(PortSpec::new(
+            "labels",
+            PortType::Named(type_names::IMAGE),
+            "label16: pixel = id of the (smallest) mark covering it, 0 = none",
+        ))
         .output(PortSpec::new(
             "encoded",
             PortType::Named(type_names::ENCODED_IMAGE),
@@ -173,14 +178,16 @@ impl Operator for Marks {
             .renderer
             .render(&mut pixels, w, h, &masks, &classes, &self.options)
             .map_err(|e| OperatorError::BadInput(format!("stamp {stamp}: {e}")))?;
-        let inventory = MarkSetMsg {
-            image: MarkedImageMsg {
-                frame_id: image.frame_id.clone(),
-                stamp_ns: stamp,
-                width: w as u32,
-                height: h as u32,
-            },
-            fine_view: None,
+        let labels = mark_label_image(&masks, &rendered.marks)
+            .map_err(|e| OperatorError::BadInput(format!("stamp {stamp}: {e}")))?;
+        let inventory = MarkSet {
+            source_id: image.frame_id.clone(),
+            timestamp_ns: stamp,
+            image_width: w as u32,
+            image_height: h as u32,
+            parent_mark_id: None,
+            parent_from_view: ViewTransform::IDENTITY,
+            view_source: ViewSource::Whole,
             marks: rendered.marks,
         };
         let marked = Image::new(w as u32, h as u32, Encoding::Rgb8)
@@ -193,7 +200,14 @@ impl Operator for Marks {
             out.send("encoded", EncodedImage::build(format, w as u32, h as u32, &bytes, &image.frame_id, stamp)?)?;
         }
         out.send("marked", marked)?;
-        out.send("marks", Structured::encode(type_names::MARK_SET, &inventory, stamp)?)?;
+        out.send("marks", inventory.build()?)?;
+        out.send(
+            "labels",
+            Image::new(w as u32, h as u32, Encoding::Label16)
+                .frame_id(image.frame_id.clone())
+                .timestamp_ns(stamp)
+                .build_from(bytemuck::cast_slice(&labels))?,
+        )?;
         Ok(())
     }
 }
@@ -201,7 +215,7 @@ impl Operator for Marks {
 #[cfg(test)]
 mod tests {
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_api::schemas::{EncodedImageView, MaskProps, MaskSetBuilder, StructuredView};
+    use cellflow_api::schemas::{EncodedImageView, MarkSetView, MaskProps, MaskSetBuilder};
 
     use super::*;
 
@@ -240,12 +254,12 @@ mod tests {
         op.on_input(Input { port: "image", index: 0, message: &i5 }, &mut rec.outputs(&spec)).unwrap();
         let marked = ImageView::parse(rec.sent_on(0).next().unwrap()).unwrap();
         assert_eq!(marked.timestamp_ns, 5);
-        let inventory: MarkSetMsg =
-            StructuredView::parse(rec.sent_on(1).next().unwrap()).unwrap().decode(type_names::MARK_SET).unwrap();
-        inventory.validate().unwrap();
-        assert_eq!(inventory.marks.len(), 2);
-        assert_eq!(inventory.marks[0].mask, 0, "the larger mask is mark 1");
-        let png = EncodedImageView::parse(rec.sent_on(2).next().unwrap()).unwrap();
+        let inventory = MarkSetView::parse(rec.sent_on(1).next().unwrap()).unwrap();
+        assert_eq!((inventory.marks.len(), inventory.view_source), (2, ViewSource::Whole));
+        assert_eq!(inventory.marks[0].mask_index, 0, "the larger mask is mark 1");
+        let labels = ImageView::parse(rec.sent_on(2).next().unwrap()).unwrap();
+        assert_eq!(labels.image.label16().unwrap()[3 * 64 + 3], 2, "pixel (3, 3) is in the small mask, mark 2");
+        let png = EncodedImageView::parse(rec.sent_on(3).next().unwrap()).unwrap();
         assert_eq!((png.format, png.width, png.height), (ImageFormat::Png, 64, 48));
     }
 
@@ -274,10 +288,8 @@ mod tests {
         for (port, msg) in [("image", &i), ("classes", &classes), ("masks", &m)] {
             op.on_input(Input { port, index: 0, message: msg }, &mut rec.outputs(&spec)).unwrap();
         }
-        let inventory: MarkSetMsg =
-            StructuredView::parse(rec.sent_on(1).next().unwrap()).unwrap().decode(type_names::MARK_SET).unwrap();
-        assert_eq!(inventory.marks[0].class.as_deref(), Some("agv"));
-        assert_eq!(inventory.marks[0].confidence, Some(1.0));
-        assert_eq!(inventory.marks[1].class.as_deref(), Some("floor"));
+        let inventory = MarkSetView::parse(rec.sent_on(1).next().unwrap()).unwrap();
+        assert_eq!(inventory.class_of(&inventory.marks[0]), Some(("agv", 1.0)));
+        assert_eq!(inventory.class_of(&inventory.marks[1]), Some(("floor", 1.0)));
     }
 }

@@ -2,16 +2,20 @@
 //! the coarse inventory, by id — it takes the crop `bbox ⊕ Δ` of the coarse image ([`crate::roi`])
 //! or, when `local` is wired, the local camera's image (an arm camera, as in the case study),
 //! re-segments it at the fine level, re-marks it (ids restart at 1) and emits the marked view,
-//! its inventory (recording the parent mark, the parent image and the crop), the unmarked view
-//! and its masks.
+//! its inventory (a `cellflow/MarkSet` that names the parent mark and either the crop transform
+//! back to the parent image or, for the local camera, no mapping), the unmarked view, its masks
+//! and a label image of its marks (pixel = fine mark id), which the planner checks targets
+//! against.
+//!
+//! A crop view's frame id is `roi/<parent id>`; a local camera's view keeps that camera's.
 //!
 //! The ROIs are `roi_ids`, or, when that is empty, the `roi_largest` largest marks whose box
 //! does not touch the image border and covers at most a quarter of the image (objects, not the
 //! floor they stand on): an offline stand-in for the coarse planner's `roi_ids`.
 
 use cellflow_api::schemas::{
-    Encoding, FineViewMsg, FineViewSource, Image, MarkSetMsg, MarkedImageMsg, MaskSetBuilder, MaskSetView, MessageBuf,
-    Structured, StructuredView, type_names,
+    Encoding, Image, MarkSet, MarkSetView, MaskSetBuilder, MaskSetView, MessageBuf, ViewSource, ViewTransform,
+    type_names,
 };
 use cellflow_api::{
     InitContext, Input, ListLen, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec,
@@ -19,7 +23,7 @@ use cellflow_api::{
 };
 
 use crate::image_input::ColourImage;
-use crate::marks::{MarkRenderer, RenderOptions};
+use crate::marks::{MarkRenderer, RenderOptions, mark_label_image};
 use crate::roi::{Margin, crop_box, resample, view_size};
 use crate::segmentation::postprocess::level_masks;
 use crate::segmentation::{LEVELS, SegmentParams, segment};
@@ -41,7 +45,7 @@ pub struct RoiView {
     pairs: StampPairs,
     local_wired: bool,
     local: Option<ColourImage>,
-    waiting: Vec<(ColourImage, MarkSetMsg)>,
+    waiting: Vec<(ColourImage, MarkSet)>,
 }
 
 impl Operator for RoiView {
@@ -69,6 +73,11 @@ impl Operator for RoiView {
         .output(PortSpec::new("marks", PortType::Named(type_names::MARK_SET), "the fine inventory with its parent"))
         .output(PortSpec::new("crop", PortType::Named(type_names::IMAGE), "the fine view before marking"))
         .output(PortSpec::new("masks", PortType::Named(type_names::MASK_SET), "the fine view's masks"))
+        .output(PortSpec::new(
+            "labels",
+            PortType::Named(type_names::IMAGE),
+            "label16 of the fine view: pixel = id of the (smallest) fine mark covering it, 0 = none",
+        ))
         .param(ParamSpec::with_default(
             "roi_ids",
             ParamType::FloatList { len: ListLen::any(), min: Some(1.0), max: Some(1e6) },
@@ -169,13 +178,11 @@ impl Operator for RoiView {
         let stamp = input.message.raw()?.timestamp_ns();
         let Some(set) = self.pairs.insert(slot, stamp, input.message.clone()) else { return Ok(()) };
         let image = ColourImage::from_message(&set[0]).map_err(|e| bad("image", &e))?;
-        let marks: MarkSetMsg =
-            StructuredView::parse(&set[1])?.decode(type_names::MARK_SET).map_err(|e| bad("marks", &e))?;
-        marks.validate().map_err(|e| bad("marks", &e))?;
-        if (marks.image.width, marks.image.height) != (image.width as u32, image.height as u32) {
+        let marks = MarkSetView::parse(&set[1]).map_err(|e| bad("marks", &e))?.to_owned();
+        if (marks.image_width, marks.image_height) != (image.width as u32, image.height as u32) {
             return Err(OperatorError::BadInput(format!(
                 "the marks are of a {}x{} image, the image is {}x{}",
-                marks.image.width, marks.image.height, image.width, image.height
+                marks.image_width, marks.image_height, image.width, image.height
             )));
         }
         if self.local_wired && self.local.is_none() {
@@ -200,7 +207,7 @@ impl Operator for RoiView {
 impl RoiView {
     /// The ROIs of `marks`: the listed ids that exist (others are logged), or the largest
     /// interior marks.
-    fn rois(&self, marks: &MarkSetMsg, out: &mut Outputs<'_>) -> Vec<usize> {
+    fn rois(&self, marks: &MarkSet, out: &mut Outputs<'_>) -> Vec<usize> {
         if !self.roi_ids.is_empty() {
             let mut found = Vec::new();
             for &id in &self.roi_ids {
@@ -214,38 +221,35 @@ impl RoiView {
             }
             return found;
         }
-        let (w, h) = (marks.image.width, marks.image.height);
+        let (w, h) = (marks.image_width, marks.image_height);
         marks
             .marks
             .iter()
             .enumerate()
             .filter(|(_, m)| {
-                let [x, y, bw, bh] = m.bbox;
-                let small = 4 * bw as u64 * bh as u64 <= w as u64 * h as u64;
-                x > 0 && y > 0 && x + bw < w && y + bh < h && small
+                let [x0, y0, x1, y1] = m.bbox;
+                let small = 4 * (x1 - x0) as u64 * (y1 - y0) as u64 <= w as u64 * h as u64;
+                x0 > 0 && y0 > 0 && x1 < w && y1 < h && small
             })
             .map(|(i, _)| i)
             .take(self.roi_largest)
             .collect()
     }
 
-    fn views(&mut self, image: &ColourImage, marks: &MarkSetMsg, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
-        let stamp = marks.image.stamp_ns;
+    fn views(&mut self, image: &ColourImage, marks: &MarkSet, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        let stamp = marks.timestamp_ns;
         for i in self.rois(marks, out) {
             let parent = &marks.marks[i];
-            let frame_id = format!("roi/{}", parent.id);
-            let (view, source) = match &self.local {
-                Some(local) => {
-                    let mut v = local.clone();
-                    v.frame_id = frame_id.clone();
-                    (v, FineViewSource::Camera { frame_id: local.frame_id.clone() })
-                }
+            let (view, source, transform) = match &self.local {
+                Some(local) => (local.clone(), ViewSource::Camera, ViewTransform::IDENTITY),
                 None => {
                     let crop = crop_box(parent.bbox, self.margin, image.width as u32, image.height as u32);
                     let (vw, vh) = view_size(crop, self.long_side);
-                    (resample(image, crop, vw, vh, frame_id.clone()), FineViewSource::Crop { crop })
+                    let view = resample(image, crop, vw, vh, format!("roi/{}", parent.id));
+                    (view, ViewSource::Crop, ViewTransform::of_crop(crop, vw, vh))
                 }
             };
+            let frame_id = view.frame_id.clone();
             let (w, h) = (view.width as u32, view.height as u32);
             // Eq. 3.9: the fine segmentation of the view.
             let hierarchy = segment(&view.as_rgbd(self.use_depth), &self.params, &[self.fine_level])
@@ -262,9 +266,16 @@ impl RoiView {
                 .renderer
                 .render(&mut pixels, view.width, view.height, &masks, &[], &self.options)
                 .map_err(|e| OperatorError::BadInput(format!("fine view of mark {}: {e}", parent.id)))?;
-            let inventory = MarkSetMsg {
-                image: MarkedImageMsg { frame_id: frame_id.clone(), stamp_ns: stamp, width: w, height: h },
-                fine_view: Some(FineViewMsg { parent_mark: parent.id, parent_image: marks.image.clone(), source }),
+            let labels = mark_label_image(&masks, &rendered.marks)
+                .map_err(|e| OperatorError::BadInput(format!("fine view of mark {}: {e}", parent.id)))?;
+            let inventory = MarkSet {
+                source_id: frame_id.clone(),
+                timestamp_ns: stamp,
+                image_width: w,
+                image_height: h,
+                parent_mark_id: Some(parent.id),
+                parent_from_view: transform,
+                view_source: source,
                 marks: rendered.marks,
             };
             let image_msg = |rgb: &[[u8; 3]]| -> Result<MessageBuf, OperatorError> {
@@ -274,9 +285,16 @@ impl RoiView {
                     .build_from(rgb.as_flattened())?)
             };
             out.send("view", image_msg(&pixels)?)?;
-            out.send("marks", Structured::encode(type_names::MARK_SET, &inventory, stamp)?)?;
+            out.send("marks", inventory.build()?)?;
             out.send("crop", image_msg(&view.rgb)?)?;
             out.send("masks", masks_msg.clone())?;
+            out.send(
+                "labels",
+                Image::new(w, h, Encoding::Label16)
+                    .frame_id(frame_id.clone())
+                    .timestamp_ns(stamp)
+                    .build_from(bytemuck::cast_slice(&labels))?,
+            )?;
         }
         Ok(())
     }
@@ -285,7 +303,7 @@ impl RoiView {
 #[cfg(test)]
 mod tests {
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_api::schemas::{ImageView, Intrinsics, MarkMsg, RgbdFrame};
+    use cellflow_api::schemas::{ImageView, Intrinsics, Mark, RgbdFrame};
 
     use super::*;
 
@@ -307,23 +325,27 @@ mod tests {
             .collect();
         let image =
             Image::new(w as u32, h as u32, Encoding::Rgb8).timestamp_ns(4).frame_id("camera").build_from(&rgb).unwrap();
-        let block = MarkMsg {
+        let block = Mark {
             id: 1,
-            mask: 0,
-            bbox: [60, 40, 40, 30],
+            mask_index: 0,
+            level: 4,
+            area: 1200,
+            bbox: [60, 40, 100, 70],
             centroid: [79.5, 54.5],
             label_point: [79, 54],
-            area: 1200,
-            level: 4,
             class: None,
-            confidence: None,
         };
-        let marks = MarkSetMsg {
-            image: MarkedImageMsg { frame_id: "camera".into(), stamp_ns: 4, width: 160, height: 120 },
-            fine_view: None,
+        let marks = MarkSet {
+            source_id: "camera".into(),
+            timestamp_ns: 4,
+            image_width: 160,
+            image_height: 120,
+            parent_mark_id: None,
+            parent_from_view: ViewTransform::IDENTITY,
+            view_source: ViewSource::Whole,
             marks: vec![block],
         };
-        (image, Structured::encode(type_names::MARK_SET, &marks, 4).unwrap())
+        (image, marks.build().unwrap())
     }
 
     #[test]
@@ -339,28 +361,26 @@ mod tests {
         assert!(rec.log_lines().iter().any(|l| l.contains("roi id 9")), "{:?}", rec.log_lines());
         let view = ImageView::parse(rec.sent_on(0).next().unwrap()).unwrap();
         assert_eq!(view.frame_id, "roi/1");
-        let fine: MarkSetMsg =
-            StructuredView::parse(rec.sent_on(1).next().unwrap()).unwrap().decode(type_names::MARK_SET).unwrap();
-        fine.validate().unwrap();
-        let parent = fine.fine_view.clone().unwrap();
-        assert_eq!(parent.parent_mark, 1);
-        let FineViewSource::Crop { crop } = parent.source else { panic!("a crop") };
-        assert_eq!(crop, [44, 24, 72, 62], "box grown by max(16 px, 25 %) per side");
-        assert_eq!((fine.image.width, fine.image.height), (320, 276));
+        let fine = MarkSetView::parse(rec.sent_on(1).next().unwrap()).unwrap().to_owned();
+        assert_eq!((fine.parent_mark_id, fine.view_source), (Some(1), ViewSource::Crop));
+        // The box [60, 40, 100, 70] grown by max(16 px, 25 %) per side: [44, 24, 116, 86].
+        let t = fine.parent_from_view;
+        assert_eq!(t, ViewTransform::of_crop([44, 24, 116, 86], 320, 276));
+        assert_eq!((fine.image_width, fine.image_height), (320, 276));
         assert!(fine.marks.len() >= 3, "floor, block and square: {}", fine.marks.len());
         assert_eq!(
             fine.marks.iter().map(|m| m.id).collect::<Vec<_>>(),
             (1..=fine.marks.len() as u32).collect::<Vec<_>>()
         );
         for m in &fine.marks {
-            let [u, v] = m.label_point.map(f64::from);
-            let [px, py] = parent.parent_point(u, v, fine.image.width, fine.image.height).unwrap();
-            let [cx, cy, cw, ch] = crop.map(f64::from);
-            assert!(
-                px >= cx - 0.5 && px <= cx + cw - 0.5 && py >= cy - 0.5 && py <= cy + ch - 0.5,
-                "mark {} maps to ({px}, {py})",
-                m.id
-            );
+            let [px, py] = t.to_parent_pixel(m.label_point[0], m.label_point[1]);
+            assert!((44..116).contains(&px) && (24..86).contains(&py), "mark {} maps to ({px}, {py})", m.id);
+        }
+        // The label image names each mark at its label point.
+        let labels = ImageView::parse(rec.sent_on(4).next().unwrap()).unwrap();
+        let ids = labels.image.label16().unwrap();
+        for m in &fine.marks {
+            assert_eq!(ids[(m.label_point[1] * 320 + m.label_point[0]) as usize] as u32, m.id);
         }
         // The blue square's mark maps back onto the blue square of the parent.
         let masks = rec.sent_on(3).next().unwrap();
@@ -375,8 +395,8 @@ mod tests {
                 rgb[y as usize * 320 + x as usize][2] > 150
             })
             .expect("a mark on the blue square");
-        let [px, py] = parent.parent_point(blue.label_point[0] as f64, blue.label_point[1] as f64, 320, 276).unwrap();
-        assert!((70.0..80.0).contains(&px) && (50.0..60.0).contains(&py), "({px}, {py})");
+        let [px, py] = t.to_parent_pixel(blue.label_point[0], blue.label_point[1]);
+        assert!((70..80).contains(&px) && (50..60).contains(&py), "({px}, {py})");
         assert_eq!(masks.len(), fine.marks.len());
     }
 
@@ -402,12 +422,11 @@ mod tests {
             .build_from(&colour, bytemuck::cast_slice(&depth), None)
             .unwrap();
         op.on_input(Input { port: "local", index: 2, message: &local }, &mut rec.outputs(&spec)).unwrap();
-        let fine: MarkSetMsg =
-            StructuredView::parse(rec.sent_on(1).next().unwrap()).unwrap().decode(type_names::MARK_SET).unwrap();
-        let parent = fine.fine_view.unwrap();
-        assert_eq!(parent.source, FineViewSource::Camera { frame_id: "arm_camera".into() });
-        assert_eq!((fine.image.width, fine.image.height), (80, 60));
-        assert_eq!(parent.parent_point(1.0, 1.0, 80, 60), None);
+        let fine = MarkSetView::parse(rec.sent_on(1).next().unwrap()).unwrap().to_owned();
+        assert_eq!((fine.view_source, fine.parent_mark_id), (ViewSource::Camera, Some(1)));
+        assert_eq!(fine.source_id, "arm_camera");
+        assert_eq!((fine.image_width, fine.image_height), (80, 60));
+        assert_eq!(fine.parent_position(1, 1), None);
     }
 
     #[test]

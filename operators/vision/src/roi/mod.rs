@@ -3,9 +3,11 @@
 //! its pixels back to the parent image.
 //!
 //! Δ grows the box on each side by `max(min_px, fraction · side)` (per axis), clipped to the
-//! image. The view keeps the crop's aspect ratio and has `long_side` pixels on its longer side;
-//! view pixel (u, v) samples parent position `x + (u + 0.5)·w/W − 0.5` (and the same in y), the
-//! pixel-centre convention of [`cellflow_schemas::FineViewMsg::parent_point`]. Colour is sampled
+//! image. Boxes and crops are `[x0, y0, x1, y1]` (max exclusive), as in `cellflow/MarkSet`. The
+//! view keeps the crop's aspect ratio and has `long_side` pixels on its longer side; the centre of
+//! view pixel (u, v) is parent position `x0 + (u + 0.5)·w/W` in continuous coordinates (pixel x
+//! covers [x, x + 1)), which is [`cellflow_schemas::ViewTransform::of_crop`]; the sample is taken
+//! there, at pixel-index position `x0 + (u + 0.5)·w/W − 0.5`. Colour is sampled
 //! bilinearly; depth by the nearest pixel (blending across a depth edge would invent surfaces),
 //! and the intrinsics follow the crop and scale.
 
@@ -21,28 +23,30 @@ pub struct Margin {
     pub min_px: u32,
 }
 
-/// The crop `[x, y, w, h]` of a mark's box `bbox` grown by `margin`, inside `width`×`height`.
+/// The crop `[x0, y0, x1, y1]` of a mark's box `bbox` (the same form) grown by `margin`, inside
+/// `width`×`height`.
 pub fn crop_box(bbox: [u32; 4], margin: Margin, width: u32, height: u32) -> [u32; 4] {
     let grow = |side: u32| ((margin.fraction * side as f64).round() as u64).max(margin.min_px as u64);
-    let [x, y, w, h] = bbox.map(u64::from);
-    let (dx, dy) = (grow(bbox[2]), grow(bbox[3]));
-    let x0 = x.saturating_sub(dx);
-    let y0 = y.saturating_sub(dy);
-    let x1 = (x + w + dx).min(width as u64);
-    let y1 = (y + h + dy).min(height as u64);
-    [x0 as u32, y0 as u32, x1.saturating_sub(x0) as u32, y1.saturating_sub(y0) as u32]
+    let [x0, y0, x1, y1] = bbox.map(u64::from);
+    let (dx, dy) = (grow(bbox[2].saturating_sub(bbox[0])), grow(bbox[3].saturating_sub(bbox[1])));
+    let cx0 = x0.saturating_sub(dx).min(width as u64);
+    let cy0 = y0.saturating_sub(dy).min(height as u64);
+    let cx1 = (x1 + dx).min(width as u64).max(cx0);
+    let cy1 = (y1 + dy).min(height as u64).max(cy0);
+    [cx0 as u32, cy0 as u32, cx1 as u32, cy1 as u32]
 }
 
 /// The view size for a `crop` with `long_side` pixels on its longer side (at least 1×1).
 pub fn view_size(crop: [u32; 4], long_side: u32) -> (u32, u32) {
-    let (w, h) = (crop[2].max(1) as f64, crop[3].max(1) as f64);
+    let (w, h) = (crop[2].saturating_sub(crop[0]).max(1) as f64, crop[3].saturating_sub(crop[1]).max(1) as f64);
     let s = long_side as f64 / w.max(h);
     (((w * s).round() as u32).max(1), ((h * s).round() as u32).max(1))
 }
 
 /// The crop of `image`, resampled to `view_w`×`view_h` (see the module doc).
 pub fn resample(image: &ColourImage, crop: [u32; 4], view_w: u32, view_h: u32, frame_id: String) -> ColourImage {
-    let [cx, cy, cw, ch] = crop.map(f64::from);
+    let [cx, cy, cx1, cy1] = crop.map(f64::from);
+    let (cw, ch) = (cx1 - cx, cy1 - cy);
     let (vw, vh) = (view_w as usize, view_h as usize);
     let (sx, sy) = (cw / view_w as f64, ch / view_h as f64);
     let (w, h) = (image.width, image.height);
@@ -87,8 +91,8 @@ mod tests {
     #[test]
     fn the_margin_grows_the_box_and_stays_in_the_image() {
         let m = Margin { fraction: 0.25, min_px: 8 };
-        assert_eq!(crop_box([100, 100, 40, 20], m, 640, 480), [90, 92, 60, 36]);
-        assert_eq!(crop_box([0, 470, 40, 10], m, 640, 480), [0, 462, 50, 18]);
+        assert_eq!(crop_box([100, 100, 140, 120], m, 640, 480), [90, 92, 150, 128]);
+        assert_eq!(crop_box([0, 470, 40, 480], m, 640, 480), [0, 462, 50, 480]);
         assert_eq!(view_size([0, 0, 60, 30], 640), (640, 320));
         assert_eq!(view_size([0, 0, 1, 1000], 100), (1, 100));
     }
@@ -107,27 +111,21 @@ mod tests {
             depth_m: Some(vec![2.0; w * h]),
             intrinsics: Some(PinholeIntrinsics { fx: 100.0, fy: 100.0, cx: 99.5, cy: 49.5 }),
         };
-        let crop = [50, 20, 40, 20];
+        let crop = [50, 20, 90, 40];
         let view = resample(&image, crop, 160, 80, "roi/1".into());
-        let parent = cellflow_schemas::FineViewMsg {
-            parent_mark: 1,
-            parent_image: cellflow_schemas::MarkedImageMsg {
-                frame_id: "c".into(),
-                stamp_ns: 1,
-                width: 200,
-                height: 100,
-            },
-            source: cellflow_schemas::FineViewSource::Crop { crop },
-        };
+        let transform = cellflow_schemas::ViewTransform::of_crop(crop, 160, 80);
         for (u, v) in [(0usize, 0usize), (17, 33), (159, 79), (80, 40)] {
-            let [px, py] = parent.parent_point(u as f64, v as f64, 160, 80).unwrap();
+            // The pixel-index position of the view pixel's centre: its red and green values.
+            let [px, py] = transform.to_parent(u as u32, v as u32).map(|p| p - 0.5);
             let got = view.rgb[v * 160 + u];
             assert!((got[0] as f64 - px.clamp(0.0, 199.0)).abs() <= 0.5, "({u}, {v}): {got:?} vs {px}");
             assert!((got[1] as f64 - py.clamp(0.0, 99.0)).abs() <= 0.5, "({u}, {v}): {got:?} vs {py}");
         }
-        // The intrinsics follow: the parent's principal point maps to the same ray.
+        // The intrinsics follow: the view's principal point is the parent's, through the
+        // transform (pixel-index coordinates on both sides).
         let k = view.intrinsics.unwrap();
-        let [px, py] = parent.parent_point(k.cx, k.cy, 160, 80).unwrap();
+        let px = transform.offset[0] + transform.scale[0] * (k.cx + 0.5) - 0.5;
+        let py = transform.offset[1] + transform.scale[1] * (k.cy + 0.5) - 0.5;
         assert!((px - 99.5).abs() < 1e-9 && (py - 49.5).abs() < 1e-9);
         assert!((k.fx - 400.0).abs() < 1e-9);
         assert_eq!(view.depth_m.as_ref().unwrap().len(), 160 * 80);

@@ -26,10 +26,12 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-pub use restart::{Backoff, Decision, ExitReason, RestartPolicy, RestartTracker};
+pub use restart::{Decision, ExitReason, RestartTracker};
 
-use crate::executor::StopSignal;
+use crate::model::RestartPolicy;
+
 use crate::shm::ShmDomain;
+use crate::stop_signal::StopSignal;
 
 /// How often the watcher looks at its children.
 const POLL: Duration = Duration::from_millis(5);
@@ -114,9 +116,10 @@ impl Supervisor {
         self
     }
 
-    /// How long children may take to end after SIGTERM before they get SIGKILL.
+    /// How long children may take to end after SIGTERM before they get SIGKILL (at most
+    /// [`crate::executor::MAX_GRACE_PERIOD`]).
     pub fn grace_period(mut self, grace_period: Duration) -> Supervisor {
-        self.grace_period = grace_period;
+        self.grace_period = grace_period.min(crate::executor::MAX_GRACE_PERIOD);
         self
     }
 
@@ -349,7 +352,7 @@ impl Supervised {
         self.status.restarts = self.tracker.restarts();
         match decision {
             Decision::RestartAfter(delay) => {
-                self.restart_at = Some(now + delay);
+                self.restart_at = Some(restart_time(now, delay));
                 self.status.state = ProcessState::BackingOff { delay_ms: delay.as_millis() as u64 };
             }
             Decision::Stay(why) => {
@@ -377,7 +380,7 @@ impl Supervised {
                 let reason = ExitReason::Exited { code: 127 };
                 match self.tracker.on_exit(&reason, Duration::ZERO, now) {
                     Decision::RestartAfter(delay) => {
-                        self.restart_at = Some(now + delay);
+                        self.restart_at = Some(restart_time(now, delay));
                         self.status.state = ProcessState::BackingOff { delay_ms: delay.as_millis() as u64 };
                     }
                     Decision::Stay(why) => {
@@ -415,4 +418,11 @@ fn spawn_guarded(mut command: Command) -> std::io::Result<Child> {
 fn signal(child: &Child, signal: libc::c_int) {
     // SAFETY: kill(2) on the pid of a child not yet reaped (so the pid cannot have been reused).
     unsafe { libc::kill(child.id() as libc::pid_t, signal) };
+}
+
+/// When a restart `delay` after `now` is due. A policy from a graph file has its back-off
+/// bounded ([`crate::model::bounds::MAX_BACKOFF`]); one built in code might not, and a delay
+/// beyond what an `Instant` holds waits the longest bounded back-off instead of panicking.
+fn restart_time(now: Instant, delay: Duration) -> Instant {
+    now.checked_add(delay).unwrap_or_else(|| now + crate::model::bounds::MAX_BACKOFF)
 }
