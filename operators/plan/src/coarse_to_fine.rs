@@ -15,6 +15,7 @@
 //! is a grounding violation fed back to the model.
 
 use std::collections::BTreeMap;
+use std::time::Instant;
 
 use cellflow_llm_client::node_params::NodeSettings;
 use cellflow_llm_client::{ChatClient, ChatMessage, ContentPart, StructuredError, StructuredFormat, Validated};
@@ -22,12 +23,13 @@ use cellflow_schemas::MarkSet;
 
 use crate::grounding::{MarkLabels, check_coarse, check_fine, resolve_target};
 use crate::plan::{Plan, PlanRefusal, PlanStatus, PlanStep, PlannerTrace, StageTrace};
-use crate::prompts::{self, SYSTEM};
+use crate::prompts::{self, Prompting};
 use crate::replies::{CoarseReply, FineReply};
 
-/// One marked view: the encoded marked image (Ω), its inventory (ℳ), and optionally its label
-/// image (per pixel the id of the mark covering it, row-major), against which targets are
-/// checked to lie inside their masks.
+/// One marked view: the encoded image the model sees (the marked Ω, or the raw image in the
+/// raw prompting modes), its inventory (ℳ), and optionally its label image (per pixel the id of
+/// the mark covering it, row-major), against which targets are checked to lie inside their
+/// masks.
 #[derive(Clone, Debug)]
 pub struct MarkedView {
     pub image: ContentPart,
@@ -58,6 +60,9 @@ pub struct CoarseToFine {
     client: ChatClient,
     settings: NodeSettings,
     max_repairs: u32,
+    prompting: Prompting,
+    /// The task's named rule categories, stated in every prompt.
+    constraints: Vec<String>,
     coarse_format: StructuredFormat<CoarseReply>,
     fine_format: StructuredFormat<FineReply>,
 }
@@ -69,17 +74,30 @@ pub fn planner_name(settings: &NodeSettings) -> String {
 
 impl CoarseToFine {
     pub fn new(client: ChatClient, settings: NodeSettings, max_repairs: u32) -> CoarseToFine {
+        CoarseToFine::with_prompting(client, settings, max_repairs, Prompting::MarkedCot, vec![])
+    }
+
+    /// A planner in one of the ablation's prompting modes, with the task's constraints.
+    pub fn with_prompting(
+        client: ChatClient,
+        settings: NodeSettings,
+        max_repairs: u32,
+        prompting: Prompting,
+        constraints: Vec<String>,
+    ) -> CoarseToFine {
         CoarseToFine {
             client,
             settings,
             max_repairs,
+            prompting,
+            constraints,
             coarse_format: StructuredFormat::new("coarse_reply").expect("the coarse reply type has a schema"),
             fine_format: StructuredFormat::new("fine_reply").expect("the fine reply type has a schema"),
         }
     }
 
     fn system(&self, instruction: String) -> String {
-        format!("{SYSTEM}\n{instruction}")
+        format!("{}\n{instruction}", self.prompting.system())
     }
 
     /// Runs one stage: the request, the repairs, the trace entry.
@@ -96,36 +114,61 @@ impl CoarseToFine {
         T: serde::de::DeserializeOwned,
         F: FnMut(&T) -> Result<(), String>,
     {
+        let started = Instant::now();
         let system = self.system(format.instruction());
         let request = self.settings.request(vec![
             ChatMessage::system(system.clone()),
             ChatMessage::user_with_images(prompt.clone(), vec![image.clone()]),
         ]);
         let result = self.client.complete_structured(request, format, self.max_repairs, check);
-        let (reply, rejections, keys, outcome) = match result {
+        let texts = |exchanges: &[cellflow_llm_client::Exchange]| -> Vec<String> {
+            exchanges.iter().map(|e| e.text(&self.settings.endpoint).unwrap_or_default()).collect()
+        };
+        let (reply, rejections, keys, replies, outcome) = match result {
             Ok(done) => {
                 let keys = done.exchanges.iter().map(|e| e.key.clone()).collect();
-                (done.json.to_string(), done.rejections.clone(), keys, Ok(done))
+                let replies = texts(&done.exchanges);
+                (done.json.to_string(), done.rejections.clone(), keys, replies, Ok(done))
             }
             Err(StructuredError::Refused { rejections, exchanges, .. }) => {
                 let reasons = rejections.iter().map(|r| r.reason.clone()).collect();
                 let keys = exchanges.iter().map(|e| e.key.clone()).collect();
-                (String::new(), rejections, keys, Err(PlanRefusal { stage: stage.clone(), reasons }))
+                let replies = texts(&exchanges);
+                (String::new(), rejections, keys, replies, Err(PlanRefusal { stage: stage.clone(), reasons }))
             }
             Err(other) => (
                 String::new(),
                 vec![],
                 vec![],
+                vec![],
                 Err(PlanRefusal { stage: stage.clone(), reasons: vec![format!("no reply from the model: {other}")] }),
             ),
         };
-        trace.stages.push(StageTrace { stage, system, prompt, reply, rejections, exchange_keys: keys });
+        let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+        trace.stages.push(StageTrace {
+            stage,
+            system,
+            prompt,
+            reply,
+            rejections,
+            exchange_keys: keys,
+            replies,
+            elapsed_ms,
+        });
         outcome
     }
 
     /// Plans `task` on the marked global view and the fine views of candidate ROIs (keyed by
     /// the global mark each was cut around).
     pub fn plan(&self, task: &str, global: &MarkedView, fine: &BTreeMap<u32, MarkedView>) -> PlannerRun {
+        let started = Instant::now();
+        let mut run = self.plan_stages(task, global, fine);
+        run.trace.prompting = self.prompting.name().into();
+        run.trace.elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+        run
+    }
+
+    fn plan_stages(&self, task: &str, global: &MarkedView, fine: &BTreeMap<u32, MarkedView>) -> PlannerRun {
         let name = planner_name(&self.settings);
         let source = global.marks.source_id.clone();
         let refuse = |refusal: PlanRefusal, trace: PlannerTrace| PlannerRun {
@@ -138,7 +181,7 @@ impl CoarseToFine {
         let coarse = match self.stage(
             "coarse".into(),
             &self.coarse_format,
-            prompts::coarse_prompt(task, &global.marks),
+            prompts::coarse_prompt_for(task, &self.constraints, &global.marks, self.prompting),
             &global.image,
             |reply: &CoarseReply| check_coarse(reply, &global.marks, Some(&views)),
             &mut trace,
@@ -162,7 +205,14 @@ impl CoarseToFine {
                 let reason = format!("no close-up view of mark {}", command.roi_id);
                 return refuse(PlanRefusal { stage, reasons: vec![reason] }, trace);
             };
-            let prompt = prompts::fine_prompt(&summary, command, command.roi_id, &view.marks);
+            let prompt = prompts::fine_prompt_for(
+                &summary,
+                command,
+                command.roi_id,
+                &self.constraints,
+                &view.marks,
+                self.prompting,
+            );
             let fine_reply = match self.stage(
                 stage.clone(),
                 &self.fine_format,

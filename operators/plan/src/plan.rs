@@ -171,9 +171,22 @@ pub struct StageTrace {
     pub rejections: Vec<Rejection>,
     /// Cassette keys of every exchange of the stage.
     pub exchange_keys: Vec<String>,
+    /// Every reply's text as the model returned it, the rejected ones first.
+    #[serde(default)]
+    pub replies: Vec<String>,
+    /// Wall time of the stage (every attempt and repair), ms; near 0 when replayed.
+    #[serde(default)]
+    pub elapsed_ms: f64,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PlannerTrace {
     pub stages: Vec<StageTrace>,
+    /// The prompting mode (`marked-cot`, `raw-cot`, `raw-decision`); empty for the offline
+    /// planner, which sends no prompts.
+    #[serde(default)]
+    pub prompting: String,
+    /// Wall time of the whole planner run, ms.
+    #[serde(default)]
+    pub elapsed_ms: f64,
 }

@@ -53,6 +53,11 @@ impl Operator for SimCamera {
             PortType::Named(type_names::IMAGE),
             "ground-truth part (solid) per pixel (label16: part index + 1), with `ground_truth: true`",
         ))
+        .output(PortSpec::new(
+            "classes",
+            PortType::Named(type_names::IMAGE),
+            "ground-truth class per pixel (label16: class index + 1, as the rgbd labels), with `ground_truth: true`",
+        ))
         .param(ParamSpec::required("scene", ParamType::Path, "scene YAML (see graphs/scenes/cell.yaml)"))
         .param(ParamSpec::with_default(
             "frames",
@@ -80,7 +85,7 @@ impl Operator for SimCamera {
             "ground_truth",
             ParamType::Bool,
             false,
-            "also emit ground-truth instance and part images on `instances` and `parts`",
+            "also emit ground-truth instance, part and class images on `instances`, `parts` and `classes`",
         ))
     }
 
@@ -171,7 +176,7 @@ impl Operator for SimCamera {
         out.send("rgbd", message)?;
         if self.instances {
             let (w, h) = (self.scene.intrinsics.width, self.scene.intrinsics.height);
-            for (port, ids) in [("instances", &frame.instances), ("parts", &frame.parts)] {
+            for (port, ids) in [("instances", &frame.instances), ("parts", &frame.parts), ("classes", &frame.labels)] {
                 let image = Image::new(w, h, Encoding::Label16)
                     .frame_id("camera")
                     .timestamp_ns(frame.timestamp_ns)

@@ -11,13 +11,18 @@
 //! in arrival order (one marks node makes them); each fine mark set names the global mark its
 //! view was cut around. With label images, every target pixel is checked against the mask. The planner runs when
 //! `fine_views` views have arrived, or when its inputs end.
+//!
+//! `prompting` picks the row of the thesis's ablation (Table 3.7): `marked-cot` (the method)
+//! sends the marked images; `raw-cot` and `raw-decision` send the unmarked ones from `global_raw`
+//! and `fine_raw` (which must then be wired), with the regions listed in the prompt.
 
 use std::collections::{BTreeMap, VecDeque};
+use std::time::Instant;
 
 use cellflow_api::schemas::{ImageView, MarkSetView, MessageBuf, RgbdFrameView, Structured, type_names};
 use cellflow_api::{
-    InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
-    ParamType, Params, PortSpec, PortType,
+    InitContext, Input, ListLen, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError,
+    ParamSpec, ParamType, ParamValue, Params, PortSpec, PortType,
 };
 use cellflow_llm_client::ContentPart;
 use cellflow_llm_client::image_part;
@@ -26,6 +31,7 @@ use cellflow_llm_client::node_params::{self, NodeSettings};
 use crate::coarse_to_fine::{CoarseToFine, MarkedView, PlannerRun};
 use crate::offline::OfflinePlanner;
 use crate::plan::{PLAN, PLANNER_TRACE, PlanStatus, PlannerTrace};
+use crate::prompts::Prompting;
 use crate::target_point::GlobalDepth;
 
 /// Who answers: the model (live, record, replay), or, with no endpoint and no cassette, the
@@ -39,6 +45,7 @@ pub struct CoarseToFinePlanner {
     planner: Planner,
     settings: NodeSettings,
     task: String,
+    prompting: Prompting,
     fine_views: usize,
     global_image: Option<ContentPart>,
     global_marks: Option<cellflow_api::schemas::MarkSet>,
@@ -99,6 +106,11 @@ impl CoarseToFinePlanner {
         Ok(())
     }
 
+    /// The ports whose images the model sees: the marked ones, or the raw ones.
+    fn image_ports(&self) -> (&'static str, &'static str) {
+        if self.prompting.marked() { ("global_image", "fine_image") } else { ("global_raw", "fine_raw") }
+    }
+
     fn run(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let (Some(image), Some(marks)) = (self.global_image.take(), self.global_marks.take()) else {
             return Ok(());
@@ -120,10 +132,14 @@ impl CoarseToFinePlanner {
             Planner::Model(_) => crate::coarse_to_fine::planner_name(&self.settings),
             Planner::Offline(offline) => format!("{} (no endpoint and no cassette)", offline.name()),
         };
+        let prompting = match &self.planner {
+            Planner::Model(_) => format!(", prompting {}", self.prompting.name()),
+            Planner::Offline(_) => String::new(),
+        };
         out.log(
             LogLevel::Info,
             format!(
-                "planning `{}` over {} global marks and {} fine views with {name}",
+                "planning `{}` over {} global marks and {} fine views with {name}{prompting}",
                 self.task,
                 global.marks.marks.len(),
                 self.fine.len(),
@@ -133,10 +149,12 @@ impl CoarseToFinePlanner {
         let mut run = match &self.planner {
             Planner::Model(model) => model.plan(&self.task, &global, &self.fine),
             Planner::Offline(offline) => {
+                let started = Instant::now();
                 let fine = self.fine.iter().map(|(id, view)| (*id, view.marks.clone())).collect();
                 let labels = self.fine.iter().filter_map(|(id, view)| Some((*id, view.labels.clone()?))).collect();
                 let plan = offline.plan_with_labels(&self.task, &global.marks, &fine, &labels);
-                PlannerRun { plan, trace: PlannerTrace::default() }
+                let trace = PlannerTrace { elapsed_ms: started.elapsed().as_secs_f64() * 1e3, ..PlannerTrace::default() };
+                PlannerRun { plan, trace }
             }
         };
         self.fine.clear();
@@ -185,6 +203,22 @@ impl Operator for CoarseToFinePlanner {
         ))
         .input(
             PortSpec::new(
+                "global_raw",
+                PortType::Named(type_names::IMAGE),
+                "the global image without marks, for the raw prompting modes",
+            )
+            .optional(),
+        )
+        .input(
+            PortSpec::new(
+                "fine_raw",
+                PortType::Named(type_names::IMAGE),
+                "the fine views without marks, one per view, for the raw prompting modes",
+            )
+            .optional(),
+        )
+        .input(
+            PortSpec::new(
                 "fine_labels",
                 PortType::Named(type_names::IMAGE),
                 "label16 images of the fine views (pixel = mark id, 0 = none), one per view: targets are checked inside their masks",
@@ -203,6 +237,18 @@ impl Operator for CoarseToFinePlanner {
         .output(PortSpec::new("refusal", PortType::Named(PLAN), "a refused plan with its reasons, and no steps"))
         .output(PortSpec::new("trace", PortType::Named(PLANNER_TRACE), "every stage's prompt, reply and rejections"))
         .param(ParamSpec::required("task", ParamType::String, "the task q in words (what went wrong, what to achieve)"))
+        .param(ParamSpec::with_default(
+            "constraints",
+            ParamType::StringList { len: ListLen::any() },
+            ParamValue::List(vec![]),
+            "the task's rule categories (safety_clearance, precision_alignment, ...), stated in every prompt",
+        ))
+        .param(ParamSpec::with_default(
+            "prompting",
+            ParamType::Choice(Prompting::NAMES),
+            "marked-cot",
+            "marked-cot: marked images and chain-of-thought prompts (§3.2.4); raw-cot: raw images, same prompts; raw-decision: raw images, decision-only prompts (the ablation of Table 3.7)",
+        ))
         .param(ParamSpec::with_default(
             "fine_views",
             ParamType::Int { min: Some(0), max: Some(1000) },
@@ -228,11 +274,35 @@ impl Operator for CoarseToFinePlanner {
             return Err(ParamError::Invalid { name: "task".into(), reason: "is empty".into() }.into());
         }
         let max_repairs = params.usize("max_repairs")? as u32;
+        let word = params.str("prompting")?;
+        let prompting = Prompting::parse(word).ok_or_else(|| ParamError::Invalid {
+            name: "prompting".into(),
+            reason: format!("`{word}` is not one of {}", Prompting::NAMES.join(", ")),
+        })?;
+        let constraints = match params.get("constraints") {
+            None => vec![],
+            Some(_) => params.str_list("constraints")?,
+        };
+        if settings.mode.is_some() && !prompting.marked() {
+            let missing: Vec<&str> = ["global_raw", "fine_raw"]
+                .into_iter()
+                .filter(|port| !ctx.input_names.iter().any(|n| n == port))
+                .collect();
+            if !missing.is_empty() {
+                return Err(ParamError::Invalid {
+                    name: "prompting".into(),
+                    reason: format!("`{}` sends raw images: wire {}", prompting.name(), missing.join(" and ")),
+                }
+                .into());
+            }
+        }
         let planner = match settings.mode {
-            Some(_) => Planner::Model(Box::new(CoarseToFine::new(
+            Some(_) => Planner::Model(Box::new(CoarseToFine::with_prompting(
                 settings.client().map_err(OperatorError::other)?,
                 settings.clone(),
                 max_repairs,
+                prompting,
+                constraints,
             ))),
             None => Planner::Offline(OfflinePlanner::default()),
         };
@@ -240,6 +310,7 @@ impl Operator for CoarseToFinePlanner {
             planner,
             settings,
             task,
+            prompting,
             fine_views: params.usize("fine_views")?,
             global_image: None,
             global_marks: None,
@@ -254,15 +325,19 @@ impl Operator for CoarseToFinePlanner {
     }
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        let (global_port, fine_port) = self.image_ports();
         match input.port {
-            "global_image" => self.global_image = Some(self.encode(input.message, "global_image")?.0),
+            // The images the model does not see in this prompting mode are not kept.
+            "global_image" | "global_raw" | "fine_image" | "fine_raw"
+                if input.port != global_port && input.port != fine_port => {}
+            "global_image" | "global_raw" => self.global_image = Some(self.encode(input.message, input.port)?.0),
             "global_marks" => {
                 let view = MarkSetView::parse(input.message)?;
                 self.stamp = view.timestamp_ns;
                 self.global_marks = Some(view.to_owned());
             }
-            "fine_image" => {
-                let encoded = self.encode(input.message, "fine_image")?;
+            "fine_image" | "fine_raw" => {
+                let encoded = self.encode(input.message, input.port)?;
                 self.fine_images.push_back(encoded);
                 self.pair_fine_views()?;
             }

@@ -9,12 +9,16 @@
 //!
 //! A crop view's frame id is `roi/<parent id>`; a local camera's view keeps that camera's.
 //!
-//! The ROIs are `roi_ids`, or, when that is empty, the `roi_largest` largest marks whose box
-//! does not touch the image border and covers at most a quarter of the image (objects, not the
-//! floor they stand on): an offline stand-in for the coarse planner's `roi_ids`.
+//! The ROIs are `roi_ids`; or, when that is empty, the marks whose class is in `roi_classes`
+//! (the robots, whose zones the coarse planner chooses among, §3.3.1); or else the
+//! `roi_largest` largest marks whose box does not touch the image border and covers at most a
+//! quarter of the image (objects, not the floor they stand on): offline stand-ins for the coarse
+//! planner's `roi_ids`. With `classes` wired (a class per pixel of the coarse view, as
+//! `vision/marks` takes it), each crop's class map is cropped too and the fine marks get classes.
+//! A local camera's view has no class map and its marks no classes.
 
 use cellflow_api::schemas::{
-    Encoding, Image, MarkSet, MarkSetView, MaskSetBuilder, MaskSetView, MessageBuf, ViewSource, ViewTransform,
+    Encoding, Image, ImageView, MarkSet, MarkSetView, MaskSetBuilder, MaskSetView, MessageBuf, ViewSource, ViewTransform,
     type_names,
 };
 use cellflow_api::{
@@ -23,8 +27,9 @@ use cellflow_api::{
 };
 
 use crate::image_input::ColourImage;
+use crate::marks::classes::classes_from_map;
 use crate::marks::{MarkRenderer, RenderOptions, mark_label_image};
-use crate::roi::{Margin, crop_box, resample, view_size};
+use crate::roi::{Margin, crop_box, resample, resample_labels, view_size};
 use crate::segmentation::postprocess::level_masks;
 use crate::segmentation::{LEVELS, SegmentParams, segment};
 use crate::stamp_pairs::StampPairs;
@@ -32,8 +37,18 @@ use crate::stamp_pairs::StampPairs;
 /// Coarse sets that may wait for a local frame.
 const WAITING: usize = 4;
 
+/// A class map of the coarse view: ids row-major (`names[i]` is id `i + 1`).
+struct ClassMap {
+    ids: Vec<u16>,
+    width: usize,
+    height: usize,
+}
+
 pub struct RoiView {
     roi_ids: Vec<u32>,
+    roi_classes: Vec<String>,
+    class_names: Vec<String>,
+    classes_wired: bool,
     roi_largest: usize,
     margin: Margin,
     long_side: u32,
@@ -45,7 +60,14 @@ pub struct RoiView {
     pairs: StampPairs,
     local_wired: bool,
     local: Option<ColourImage>,
-    waiting: Vec<(ColourImage, MarkSet)>,
+    waiting: Vec<(ColourImage, MarkSet, Option<ClassMap>)>,
+}
+
+fn string_list(params: &Params, name: &str) -> Result<Vec<String>, OperatorError> {
+    match params.get(name) {
+        None => Ok(vec![]),
+        Some(_) => Ok(params.str_list(name)?),
+    }
 }
 
 impl Operator for RoiView {
@@ -61,6 +83,14 @@ impl Operator for RoiView {
                 .optional(),
         )
         .input(PortSpec::new("marks", PortType::Named(type_names::MARK_SET), "the coarse inventory, same stamp"))
+        .input(
+            PortSpec::new(
+                "classes",
+                PortType::Named(type_names::IMAGE),
+                "class per pixel of the coarse view (label16, id i = class_names[i-1]), same stamp: fine marks get classes",
+            )
+            .optional(),
+        )
         .input(
             PortSpec::new(
                 "local",
@@ -85,10 +115,22 @@ impl Operator for RoiView {
             "mark ids of the regions of interest (whole numbers)",
         ))
         .param(ParamSpec::with_default(
+            "roi_classes",
+            ParamType::StringList { len: ListLen::any() },
+            ParamValue::List(vec![]),
+            "when roi_ids is empty: every mark of these classes (e.g. the robots), in id order",
+        ))
+        .param(ParamSpec::with_default(
+            "class_names",
+            ParamType::StringList { len: ListLen::any() },
+            ParamValue::List(vec![]),
+            "names of the class ids of `classes`, id 1 first",
+        ))
+        .param(ParamSpec::with_default(
             "roi_largest",
             ParamType::Int { min: Some(0), max: Some(100) },
             0i64,
-            "when roi_ids is empty: the N largest marks whose box is clear of the border and under 1/4 of the image",
+            "when roi_ids and roi_classes are empty: the N largest marks whose box is clear of the border and under 1/4 of the image",
         ))
         .param(ParamSpec::with_default(
             "margin_fraction",
@@ -141,8 +183,12 @@ impl Operator for RoiView {
             .filter(|l| LEVELS.contains(l))
             .ok_or_else(|| OperatorError::BadInput(format!("fine_level {fine_level} is not 1..=6")))?;
         let fill = params.f64("fill_opacity")?;
+        let classes_wired = ctx.input_names.iter().any(|n| n == "classes");
         Ok(RoiView {
             roi_ids,
+            roi_classes: string_list(params, "roi_classes")?,
+            class_names: string_list(params, "class_names")?,
+            classes_wired,
             roi_largest: params.usize("roi_largest")?,
             margin: Margin {
                 fraction: params.f64("margin_fraction")?.clamp(0.0, 4.0),
@@ -154,7 +200,7 @@ impl Operator for RoiView {
             params: SegmentParams::default(),
             renderer: MarkRenderer::new(),
             options: RenderOptions { fill_opacity: fill.clamp(0.0, 1.0) as f32, ..RenderOptions::default() },
-            pairs: StampPairs::new(2, 8),
+            pairs: StampPairs::new(if classes_wired { 3 } else { 2 }, 8),
             local_wired: ctx.input_names.iter().any(|n| n == "local"),
             local: None,
             waiting: vec![],
@@ -165,14 +211,16 @@ impl Operator for RoiView {
         let bad = |port: &str, e: &dyn std::fmt::Display| OperatorError::BadInput(format!("input `{port}`: {e}"));
         if input.port == "local" {
             self.local = Some(ColourImage::from_message(input.message).map_err(|e| bad("local", &e))?);
-            for (image, marks) in std::mem::take(&mut self.waiting) {
-                self.views(&image, &marks, out)?;
+            for (image, marks, classes) in std::mem::take(&mut self.waiting) {
+                self.views(&image, &marks, classes.as_ref(), out)?;
             }
             return Ok(());
         }
         let slot = match input.port {
             "image" | "rgbd" => 0,
             "marks" => 1,
+            "classes" if self.classes_wired => 2,
+            "classes" => return Ok(()),
             other => return Err(OperatorError::BadInput(format!("no input `{other}`"))),
         };
         let stamp = input.message.raw()?.timestamp_ns();
@@ -185,15 +233,32 @@ impl Operator for RoiView {
                 marks.image_width, marks.image_height, image.width, image.height
             )));
         }
+        let classes = match set.get(2) {
+            Some(msg) => {
+                let view = ImageView::parse(msg)?;
+                let ids = view.image.label16().map_err(|e| bad("classes", &e))?;
+                if (view.image.width(), view.image.height()) != (image.width as u32, image.height as u32) {
+                    return Err(OperatorError::BadInput(format!(
+                        "input `classes`: the class map is {}x{}, the image {}x{}",
+                        view.image.width(),
+                        view.image.height(),
+                        image.width,
+                        image.height
+                    )));
+                }
+                Some(ClassMap { ids: ids.to_vec(), width: image.width, height: image.height })
+            }
+            None => None,
+        };
         if self.local_wired && self.local.is_none() {
             if self.waiting.len() >= WAITING {
                 self.waiting.remove(0);
                 out.log(LogLevel::Warn, "no local frame yet: dropped the oldest waiting view");
             }
-            self.waiting.push((image, marks));
+            self.waiting.push((image, marks, classes));
             return Ok(());
         }
-        self.views(&image, &marks, out)
+        self.views(&image, &marks, classes.as_ref(), out)
     }
 
     fn on_stop(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
@@ -221,6 +286,12 @@ impl RoiView {
             }
             return found;
         }
+        if !self.roi_classes.is_empty() {
+            return (marks.marks.iter().enumerate())
+                .filter(|(_, m)| m.class.as_ref().is_some_and(|(c, _)| self.roi_classes.contains(c)))
+                .map(|(i, _)| i)
+                .collect();
+        }
         let (w, h) = (marks.image_width, marks.image_height);
         marks
             .marks
@@ -236,17 +307,24 @@ impl RoiView {
             .collect()
     }
 
-    fn views(&mut self, image: &ColourImage, marks: &MarkSet, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+    fn views(
+        &mut self,
+        image: &ColourImage,
+        marks: &MarkSet,
+        classes: Option<&ClassMap>,
+        out: &mut Outputs<'_>,
+    ) -> Result<(), OperatorError> {
         let stamp = marks.timestamp_ns;
         for i in self.rois(marks, out) {
             let parent = &marks.marks[i];
-            let (view, source, transform) = match &self.local {
-                Some(local) => (local.clone(), ViewSource::Camera, ViewTransform::IDENTITY),
+            let (view, source, transform, class_ids) = match &self.local {
+                Some(local) => (local.clone(), ViewSource::Camera, ViewTransform::IDENTITY, None),
                 None => {
                     let crop = crop_box(parent.bbox, self.margin, image.width as u32, image.height as u32);
                     let (vw, vh) = view_size(crop, self.long_side);
                     let view = resample(image, crop, vw, vh, format!("roi/{}", parent.id));
-                    (view, ViewSource::Crop, ViewTransform::of_crop(crop, vw, vh))
+                    let class_ids = classes.map(|c| resample_labels(&c.ids, c.width, c.height, crop, vw, vh));
+                    (view, ViewSource::Crop, ViewTransform::of_crop(crop, vw, vh), class_ids)
                 }
             };
             let frame_id = view.frame_id.clone();
@@ -261,10 +339,15 @@ impl RoiView {
             let masks_msg = builder.build()?;
             let masks = MaskSetView::parse(&masks_msg)?;
             // Eq. 3.10: marks on the fine view, ids from 1.
+            let mask_classes = match &class_ids {
+                Some(ids) => classes_from_map(&masks, ids, &self.class_names)
+                    .map_err(|e| OperatorError::BadInput(format!("input `classes`: {e}")))?,
+                None => vec![],
+            };
             let mut pixels = view.rgb.clone();
             let rendered = self
                 .renderer
-                .render(&mut pixels, view.width, view.height, &masks, &[], &self.options)
+                .render(&mut pixels, view.width, view.height, &masks, &mask_classes, &self.options)
                 .map_err(|e| OperatorError::BadInput(format!("fine view of mark {}: {e}", parent.id)))?;
             let labels = mark_label_image(&masks, &rendered.marks)
                 .map_err(|e| OperatorError::BadInput(format!("fine view of mark {}: {e}", parent.id)))?;
@@ -303,7 +386,7 @@ impl RoiView {
 #[cfg(test)]
 mod tests {
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_api::schemas::{ImageView, Intrinsics, Mark, RgbdFrame};
+    use cellflow_api::schemas::{Intrinsics, Mark, RgbdFrame};
 
     use super::*;
 

@@ -84,6 +84,23 @@ pub fn resample(image: &ColourImage, crop: [u32; 4], view_w: u32, view_h: u32, f
     ColourImage { frame_id, timestamp_ns: image.timestamp_ns, width: vw, height: vh, rgb, depth_m: depth, intrinsics }
 }
 
+/// A per-pixel label map (classes, instances) of a `width`×`height` image, cropped and resampled
+/// like [`resample`] but by the nearest pixel: labels are not blended.
+pub fn resample_labels(labels: &[u16], width: usize, height: usize, crop: [u32; 4], view_w: u32, view_h: u32) -> Vec<u16> {
+    let [cx, cy, cx1, cy1] = crop.map(f64::from);
+    let (sx, sy) = ((cx1 - cx) / view_w as f64, (cy1 - cy) / view_h as f64);
+    let clampf = |v: f64, hi: usize| v.clamp(0.0, (hi.max(1) - 1) as f64);
+    let mut out = Vec::with_capacity(view_w as usize * view_h as usize);
+    for v in 0..view_h as usize {
+        let py = clampf(cy + (v as f64 + 0.5) * sy - 0.5, height).round() as usize;
+        for u in 0..view_w as usize {
+            let px = clampf(cx + (u as f64 + 0.5) * sx - 0.5, width).round() as usize;
+            out.push(labels.get(py * width + px).copied().unwrap_or(0));
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,5 +146,10 @@ mod tests {
         assert!((px - 99.5).abs() < 1e-9 && (py - 49.5).abs() < 1e-9);
         assert!((k.fx - 400.0).abs() < 1e-9);
         assert_eq!(view.depth_m.as_ref().unwrap().len(), 160 * 80);
+        // Labels take the nearest pixel: a label map that is the column index / 10.
+        let labels: Vec<u16> = (0..w * h).map(|i| (i % w / 10) as u16).collect();
+        let fine = resample_labels(&labels, w, h, crop, 160, 80);
+        assert_eq!(fine.len(), 160 * 80);
+        assert_eq!((fine[0], fine[159]), (5, 8), "columns 50 and 89 of the parent");
     }
 }
