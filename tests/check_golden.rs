@@ -165,6 +165,21 @@ fn one_file_with_many_problems_reports_them_all() {
     );
 }
 
+/// A planned trajectory wired straight to the arm is refused, and the hint names the operator
+/// that produces what the arm takes: the safety gate.
+#[test]
+fn a_trajectory_wired_past_the_gate_is_refused_naming_robot_safety() {
+    let path = repo_root().join("tests/graphs/bad/unchecked_trajectory.yaml");
+    let diagnostics = load_graph(&source(&path), &registry(), &[]).expect_err("the bypass is refused");
+    let mismatch: Vec<_> = diagnostics.iter().filter(|d| d.kind == DiagnosticKind::TypeMismatch).collect();
+    assert_eq!(mismatch.len(), 1, "{}", diagnostics.render_short());
+    let d = mismatch[0];
+    assert!(d.message.contains("input `trajectory` of node `arm`"), "{}", d.message);
+    assert!(d.message.contains("cellflow/CheckedTrajectory"), "{}", d.message);
+    let hint = d.hint.as_deref().unwrap_or_default();
+    assert!(hint.contains("`robot/safety`"), "{hint}");
+}
+
 #[test]
 fn every_good_graph_loads_and_draws_as_its_goldens() {
     let dir = repo_root().join("tests/graphs/ok");

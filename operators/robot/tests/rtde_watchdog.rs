@@ -24,6 +24,11 @@ struct Rig {
 
 impl Rig {
     fn new() -> Rig {
+        Rig::with_program(|text| text)
+    }
+
+    /// A rig whose uploaded program is the sink's, changed by `edit`.
+    fn with_program(edit: impl FnOnce(String) -> String) -> Rig {
         let sim = UrSim::start(SimConfig::loopback_ephemeral(SimClock::Lockstep)).unwrap();
         let mut client = RtdeClient::connect(sim.rtde_addr(), WAIT).unwrap();
         client.negotiate_protocol_version().unwrap();
@@ -36,7 +41,7 @@ impl Rig {
         let inputs = client.setup_inputs(&names).unwrap();
         client.start().unwrap();
         let mut script = TcpStream::connect(sim.script_addr()).unwrap();
-        script.write_all(control_program(&params).as_bytes()).unwrap();
+        script.write_all(edit(control_program(&params)).as_bytes()).unwrap();
         drop(script);
         assert!(sim.wait_until(WAIT, |c| c.is_program_running()), "the program did not start");
         Rig { sim, client, inputs, params, seq: 0, sent: 0 }
@@ -124,4 +129,69 @@ fn setpoints_resume_motion_only_while_they_keep_coming() {
     let (_, qd, _, state) = rig.cycle();
     assert_eq!(state, program_state::SERVOING);
     assert!(qd.iter().any(|v| v.abs() > 1e-4));
+}
+
+/// A line along y at 0.1 m/s for `cycles` cycles, one setpoint per cycle.
+fn servo_line(rig: &mut Rig, pose: &mut [f64; 6], cycles: usize) {
+    for _ in 0..cycles {
+        pose[1] += 0.1 * rig.params.servo_time;
+        rig.send(*pose);
+        let (_, _, _, state) = rig.cycle();
+        assert_eq!(state, program_state::SERVOING);
+    }
+}
+
+#[test]
+fn the_simulator_runs_the_script_as_written() {
+    // Without its stale check the program servos on to the last setpoint forever: the simulator
+    // must run that text, not a copy of what the program is meant to do.
+    let mut rig = Rig::with_program(|text| {
+        let edited = text.replace("if mode == 1 and stale < max_stale:", "if mode == 1:");
+        assert_ne!(edited, text, "the stale check is in the program");
+        edited
+    });
+    let mut pose = rig.sim.with_controller(|c| c.tcp_pose());
+    servo_line(&mut rig, &mut pose, 20);
+    for k in 0..30 {
+        let (_, _, _, state) = rig.cycle();
+        assert_eq!(state, program_state::SERVOING, "cycle {k} after the last setpoint");
+    }
+}
+
+#[test]
+fn a_short_gap_in_the_setpoints_does_not_hold_the_arm() {
+    // 30 ms without a setpoint (a scheduling hiccup of a loop at normal priority) keeps the
+    // program servoing to the last setpoint instead of toggling to a hold.
+    let mut rig = Rig::new();
+    let mut pose = rig.sim.with_controller(|c| c.tcp_pose());
+    servo_line(&mut rig, &mut pose, 20);
+    for k in 0..15 {
+        let (_, qd, _, state) = rig.cycle();
+        assert_eq!(state, program_state::SERVOING, "cycle {k} of the gap");
+        assert_eq!(qd, [0.0; 6], "the arm stands at the last setpoint during the gap");
+    }
+    servo_line(&mut rig, &mut pose, 5);
+}
+
+#[test]
+fn a_protective_stop_decelerates_the_arm() {
+    let mut rig = Rig::new();
+    let mut pose = rig.sim.with_controller(|c| c.tcp_pose());
+    servo_line(&mut rig, &mut pose, 50);
+    let speed = |qd: &[f64; 6]| qd.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    let moving = speed(&rig.sim.with_controller(|c| c.joint_speeds()));
+    rig.sim.inject(cellflow_robot::ur_sim::Fault::ProtectiveStop);
+    let mut speeds = vec![moving];
+    for _ in 0..200 {
+        let (_, qd, _, _) = rig.cycle();
+        speeds.push(speed(&qd));
+        if speeds.last() == Some(&0.0) {
+            break;
+        }
+    }
+    assert_eq!(speeds.last(), Some(&0.0), "the arm stops: {speeds:?}");
+    assert!(speeds.len() > 3, "the arm brakes over several cycles, not at once: {speeds:?}");
+    for w in speeds.windows(2) {
+        assert!(w[1] <= w[0], "the speed only falls while braking: {speeds:?}");
+    }
 }

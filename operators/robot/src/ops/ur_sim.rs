@@ -100,4 +100,52 @@ mod tests {
         assert!(!state.program_running);
         assert!((state.joints[1] - crate::ur_sim::HOME_JOINTS[1]).abs() < 1e-12);
     }
+
+    fn poll_until_done(op: &mut UrSimOperator, rec: &mut RecordingEmitter, limit: std::time::Duration) -> bool {
+        let spec = UrSimOperator::spec();
+        let deadline = Instant::now() + limit;
+        while Instant::now() < deadline {
+            if op.poll_source(&mut rec.outputs(&spec)).unwrap() == SourceState::Done {
+                return true;
+            }
+            // The harness does not sleep; pace the polls here.
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        false
+    }
+
+    #[test]
+    fn ends_when_its_last_client_has_left() {
+        let spec = UrSimOperator::spec();
+        let params = spec
+            .default_params()
+            .with("rtde_port", 0i64)
+            .with("dashboard_port", 0i64)
+            .with("script_port", 0i64)
+            .with("idle_grace_ms", 100i64);
+        let mut op = UrSimOperator::new(&params, &InitContext::new("sim")).unwrap();
+        let mut rec = RecordingEmitter::default();
+        // Nobody came yet: it serves on.
+        assert!(!poll_until_done(&mut op, &mut rec, Duration::from_millis(300)));
+        let mut client = crate::rtde::client::RtdeClient::connect(op.sim.rtde_addr(), Duration::from_secs(5)).unwrap();
+        client.negotiate_protocol_version().unwrap();
+        assert!(!poll_until_done(&mut op, &mut rec, Duration::from_millis(300)), "a client is connected");
+        drop(client);
+        assert!(poll_until_done(&mut op, &mut rec, Duration::from_secs(10)), "the last client left");
+        assert!(rec.log_lines().iter().any(|l| l.contains("last client")), "{:?}", rec.log_lines());
+    }
+
+    #[test]
+    fn ends_after_its_run_time() {
+        let spec = UrSimOperator::spec();
+        let params = spec
+            .default_params()
+            .with("rtde_port", 0i64)
+            .with("dashboard_port", 0i64)
+            .with("script_port", 0i64)
+            .with("run_for_s", 0.2);
+        let mut op = UrSimOperator::new(&params, &InitContext::new("sim")).unwrap();
+        let mut rec = RecordingEmitter::default();
+        assert!(poll_until_done(&mut op, &mut rec, Duration::from_secs(10)));
+    }
 }
