@@ -8,7 +8,7 @@ nodes:
   geometry:
     op: manipulation/geometry
     inputs: { cloud: cloud.cloud }
-    params: { function: hammer, tcp_observed: [0, 0, 0.4, 0, 0, 0, 1] }
+    params: { function: hammer }
   contact:
     op: manipulation/contact-pose
     inputs: { elements: geometry.elements }
