@@ -16,6 +16,8 @@ pub mod type_names {
     pub const OCCUPANCY_GRID: &str = "cellflow/OccupancyGrid";
     /// Structured schema of [`crate::TrajectoryMsg`].
     pub const TRAJECTORY: &str = "cellflow/Trajectory";
+    /// Structured schema of [`crate::CheckedTrajectoryMsg`]: what `robot/safety` accepted.
+    pub const CHECKED_TRAJECTORY: &str = "cellflow/CheckedTrajectory";
     /// Structured schema of [`crate::RobotStateMsg`].
     pub const ROBOT_STATE: &str = "cellflow/RobotState";
     /// Structured schema of [`crate::GeometricElementsMsg`].

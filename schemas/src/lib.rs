@@ -13,13 +13,14 @@
 //! Every type has a stable name (`cellflow/Image`, ...) that graph files and port specs use.
 //!
 //! Messages that more than one operator family reads live here too, whatever their wire kind:
-//! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/RobotState` and
-//! `cellflow/GeometricElements`, with their decoded values where families share them
+//! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/CheckedTrajectory`,
+//! `cellflow/RobotState` and `cellflow/GeometricElements`, with their decoded values where families share them
 //! ([`Trajectory`]) and the checked field readers they decode with ([`fields`]).
 
 pub mod affordance;
 mod buffer;
 mod camera_info;
+mod checked_trajectory;
 mod clock;
 pub mod fields;
 mod geometric_elements;
@@ -40,6 +41,9 @@ mod wire;
 pub use affordance::AffordanceLabel;
 pub use buffer::{HeapBuffer, MessageBuf, Storage};
 pub use camera_info::{CameraInfo, CameraInfoView, Distortion, Intrinsics};
+pub use checked_trajectory::{
+    CheckedLimits, CheckedStart, CheckedTrajectory, CheckedTrajectoryMsg, JointSample, StartSource,
+};
 pub use clock::monotonic_ns;
 pub use fields::{FieldError, PoseMsg};
 pub use geometric_elements::{ContactMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg};

@@ -1,6 +1,7 @@
 //! `cellflow/RobotState`: what an arm driver knows about the arm, as a JSON payload of
 //! `cellflow/Structured` (published by `robot/ur-rtde` and `robot/ur-sim`, read by the safety
-//! gate and by whoever records or plans from the arm's state).
+//! gate, which checks every trajectory from it, and by whoever records or plans from the arm's
+//! state).
 
 use serde::{Deserialize, Serialize};
 
@@ -10,8 +11,8 @@ use serde::{Deserialize, Serialize};
 pub enum MotionState {
     /// No trajectory: the arm holds.
     Idle,
-    /// Streaming a trajectory: the setpoint is on the segment ending at `waypoint` (0 is the move
-    /// from where the arm was to the first waypoint's predecessor, i.e. the approach).
+    /// Streaming a checked trajectory: the setpoint is at sample `waypoint` of its `of` joint
+    /// samples.
     Moving { waypoint: usize, of: usize },
     /// The last trajectory was abandoned; motion resumes only with a new trajectory.
     Stopped { reason: String },
@@ -40,6 +41,12 @@ pub struct RobotStateMsg {
     pub reconnects: u64,
     /// The most recent fault, if any (connection lost, safety stop, program stopped, stalled data).
     pub last_fault: Option<String>,
+    /// Id of the checked trajectory being run, or of the last one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trajectory_id: Option<String>,
+    /// How often the control program held the arm because setpoints stopped coming (stale).
+    #[serde(default)]
+    pub program_holds: u64,
 }
 
 impl Default for RobotStateMsg {
@@ -60,6 +67,8 @@ impl Default for RobotStateMsg {
             trajectories_completed: 0,
             reconnects: 0,
             last_fault: None,
+            trajectory_id: None,
+            program_holds: 0,
         }
     }
 }

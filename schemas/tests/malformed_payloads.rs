@@ -1,13 +1,14 @@
 //! Malformed structured payloads of the messages operator families share: `cellflow/Trajectory`,
-//! `cellflow/RobotState` and `cellflow/GeometricElements`. The JSON is cut at every length, has
+//! `cellflow/CheckedTrajectory`, `cellflow/RobotState` and `cellflow/GeometricElements`. The JSON is cut at every length, has
 //! every byte changed, and has fields replaced by values of the wrong kind or shape. Each must be
 //! an error from `StructuredView::decode` or from the checked conversion ([`FieldError`], naming
 //! the field) — never a panic, never a NaN handed on.
 
 use cellflow_schemas::affordance::AffordanceLabel;
 use cellflow_schemas::{
-    ContactMsg, FaceMsg, FieldError, GeometricElementsMsg, MotionState, ObjectElementsMsg, PoseMsg, RobotStateMsg,
-    Structured, StructuredView, TrajectoryMsg, WaypointMsg, type_names,
+    CheckedLimits, CheckedStart, CheckedTrajectoryMsg, ContactMsg, FaceMsg, FieldError, GeometricElementsMsg,
+    JointSample, MotionState, ObjectElementsMsg, PoseMsg, RobotStateMsg, StartSource, Structured, StructuredView,
+    TrajectoryMsg, WaypointMsg, type_names,
 };
 use serde_json::{Value, json};
 
@@ -17,6 +18,35 @@ fn trajectory() -> TrajectoryMsg {
         frame_id: "world".into(),
         waypoints: vec![w(0.0), w(0.005), w(0.01)],
         joints: Some(vec![[0.0, -1.5, 1.5, -1.5, -1.5, 0.0]; 3]),
+    }
+}
+
+fn checked_trajectory() -> CheckedTrajectoryMsg {
+    let start = [0.0, -1.5, 1.5, -1.5, -1.5, 0.0];
+    let at = |k: f64| {
+        let mut q = start;
+        q[1] += 0.01 * k;
+        JointSample { time: 0.008 * k, joints: q }
+    };
+    CheckedTrajectoryMsg {
+        id: "safety#1".into(),
+        arm_model: "ur5".into(),
+        tcp_offset: [0.0, 0.0, 0.1, 0.0, 0.0, 0.0],
+        frame_id: "base".into(),
+        source_frame_id: "world".into(),
+        base_from_source: [0.0, 0.0, 0.1, 0.0, 0.0, 0.0],
+        start: CheckedStart { joints: start, tolerance: 0.01, source: StartSource::Measured, controller_time: Some(1.5) },
+        limits: CheckedLimits {
+            max_tcp_speed: 1.0,
+            max_tcp_acceleration: 2.5,
+            max_joint_speed: [3.14; 6],
+            max_joint_acceleration: 10.0,
+            max_joint_step: 0.5,
+            workspace: [-1.0, -1.0, 0.0, 1.0, 1.0, 1.2],
+            collision_margin: Some(0.01),
+        },
+        waypoint_count: 3,
+        path: vec![at(0.0), at(1.0), at(2.0)],
     }
 }
 
@@ -60,6 +90,10 @@ fn check(schema: &str, json: &[u8]) -> Result<(), String> {
             let t: TrajectoryMsg = view.decode(schema).map_err(|e| text(&e))?;
             t.to_trajectory().map(drop).map_err(|e| text(&e))
         }
+        type_names::CHECKED_TRAJECTORY => {
+            let t: CheckedTrajectoryMsg = view.decode(schema).map_err(|e| text(&e))?;
+            t.to_checked().map(drop).map_err(|e| text(&e))
+        }
         type_names::ROBOT_STATE => view.decode::<RobotStateMsg>(schema).map(drop).map_err(|e| text(&e)),
         type_names::GEOMETRIC_ELEMENTS => {
             let m: GeometricElementsMsg = view.decode(schema).map_err(|e| text(&e))?;
@@ -80,6 +114,7 @@ fn check(schema: &str, json: &[u8]) -> Result<(), String> {
 fn samples() -> Vec<(&'static str, Vec<u8>)> {
     vec![
         (type_names::TRAJECTORY, serde_json::to_vec(&trajectory()).unwrap()),
+        (type_names::CHECKED_TRAJECTORY, serde_json::to_vec(&checked_trajectory()).unwrap()),
         (type_names::ROBOT_STATE, serde_json::to_vec(&robot_state()).unwrap()),
         (type_names::GEOMETRIC_ELEMENTS, serde_json::to_vec(&geometric_elements()).unwrap()),
     ]
@@ -93,6 +128,10 @@ fn samples_round_trip() {
     let msg = Structured::encode(type_names::TRAJECTORY, &trajectory(), 3).unwrap();
     let back: TrajectoryMsg = StructuredView::parse(&msg).unwrap().decode(type_names::TRAJECTORY).unwrap();
     assert_eq!(back, trajectory());
+    let msg = Structured::encode(type_names::CHECKED_TRAJECTORY, &checked_trajectory(), 3).unwrap();
+    let back: CheckedTrajectoryMsg =
+        StructuredView::parse(&msg).unwrap().decode(type_names::CHECKED_TRAJECTORY).unwrap();
+    assert_eq!(back, checked_trajectory());
     let msg = Structured::encode(type_names::ROBOT_STATE, &robot_state(), 3).unwrap();
     let back: RobotStateMsg = StructuredView::parse(&msg).unwrap().decode(type_names::ROBOT_STATE).unwrap();
     assert_eq!(back, robot_state());
@@ -156,6 +195,18 @@ fn fields_of_the_wrong_kind_or_shape_are_errors() {
         (type_names::TRAJECTORY, json!(trajectory()), &["joints", "2"], json!([0.0, 1.0, 2.0, 3.0, 4.0])),
         (type_names::TRAJECTORY, json!(trajectory()), &["frame_id"], json!(3)),
         (type_names::TRAJECTORY, json!(trajectory()), &["waypoints"], json!({})),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["path", "1", "joints"], json!([0.0, 1.0])),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["path", "1", "time"], json!(0.0)),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["path", "2", "joints", "3"], json!(2.0)),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["path", "0", "joints", "0"], json!(0.5)),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["path"], json!([])),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["start", "tolerance"], json!(-0.1)),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["start", "source"], json!("guessed")),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["limits", "max_joint_speed"], json!([1.0])),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["limits", "max_joint_speed", "1"], json!(0.0)),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["id"], json!("")),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["arm_model"], json!(5)),
+        (type_names::CHECKED_TRAJECTORY, json!(checked_trajectory()), &["tcp_offset"], json!([0.0, 0.0, 0.0])),
         (type_names::ROBOT_STATE, json!(robot_state()), &["joints"], json!([0.0, 1.0])),
         (type_names::ROBOT_STATE, json!(robot_state()), &["motion", "state"], json!("flying")),
         (type_names::ROBOT_STATE, json!(robot_state()), &["motion", "waypoint"], json!(-1)),
