@@ -1,6 +1,7 @@
 //! The robot arm side of cellflow: Universal Robots kinematics, the pose format URScript speaks,
 //! the safety gate every trajectory passes before it reaches an arm, the RTDE protocol, the
-//! driver that streams to a controller and a controller simulator.
+//! driver that runs checked joint paths on a controller, a URScript interpreter and a controller
+//! simulator that runs uploaded scripts with it.
 //!
 //! A key design decision: the algorithms are plain functions over nalgebra values
 //! ([`kinematics::ArmModel::inverse`], [`kinematics::rotation_vector::rotation_vector_from_quaternion`]),
@@ -8,13 +9,14 @@
 //! wrappers. Only this crate speaks the UR protocols.
 //!
 //! - [`kinematics`]: UR forward and inverse kinematics, rotation-vector poses;
-//! - [`safety`]: the gate and its collision model;
+//! - [`safety`]: the gate, its collision model and the timing of the joint path it accepts;
 //! - [`rtde`]: the RTDE protocol (a pure parser) and a blocking client;
 //! - [`ur_rtde_sink`]: the control loop behind `robot/ur-rtde`;
+//! - [`urscript`]: lexer, parser and interpreter of the URScript subset the simulator runs;
 //! - [`ur_sim`]: the controller simulator behind `robot/ur-sim`.
 //!
-//! The messages this family shares with others (`cellflow/Trajectory`, `cellflow/RobotState`)
-//! are defined in `cellflow-schemas`.
+//! The messages this family shares with others (`cellflow/Trajectory`,
+//! `cellflow/CheckedTrajectory`, `cellflow/RobotState`) are defined in `cellflow-schemas`.
 
 pub mod cycle_clock;
 pub mod kinematics;
@@ -23,6 +25,7 @@ pub mod rtde;
 pub mod safety;
 pub mod ur_rtde_sink;
 pub mod ur_sim;
+pub mod urscript;
 
 #[cfg(test)]
 mod test_paths;

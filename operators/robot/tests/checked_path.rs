@@ -9,7 +9,9 @@
 use std::time::{Duration, Instant};
 
 use cellflow_api::harness::RecordingEmitter;
-use cellflow_api::schemas::{MessageBuf, RobotStateMsg, Structured, StructuredView, TrajectoryMsg, type_names};
+use cellflow_api::schemas::{
+    CheckedTrajectoryMsg, MessageBuf, RobotStateMsg, Structured, StructuredView, TrajectoryMsg, type_names,
+};
 use cellflow_api::{InitContext, Input, Operator, Params, SourceState};
 use cellflow_robot::kinematics::{Joints, UR5};
 use cellflow_robot::ops::safety::SafetyOperator;
@@ -44,8 +46,9 @@ fn check(params: Params, trajectory: &TrajectoryMsg) -> MessageBuf {
 
 /// The last joint configuration of the path the gate accepted.
 fn checked_end_joints(accepted: &MessageBuf) -> Joints {
-    let msg: TrajectoryMsg = StructuredView::parse(accepted).unwrap().decode(type_names::TRAJECTORY).unwrap();
-    *msg.joints.expect("the joint path").last().unwrap()
+    let msg: CheckedTrajectoryMsg =
+        StructuredView::parse(accepted).unwrap().decode(type_names::CHECKED_TRAJECTORY).unwrap();
+    msg.to_checked().unwrap().path.last().unwrap().joints
 }
 
 fn gate_params() -> Params {

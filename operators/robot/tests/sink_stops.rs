@@ -4,42 +4,17 @@
 //! joints stay where the stop left them. Real time against the simulator; every wait is on a
 //! condition with a bound of seconds, nothing is timed.
 
+mod support;
+
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::time::Duration;
 
-use cellflow_robot::kinematics::rotation_vector::isometry_from_ur_pose;
-use cellflow_robot::ur_rtde_sink::control_loop::{ControlLoop, SinkConfig};
-use cellflow_robot::ur_sim::{Fault, SimClock, SimConfig, UrSim};
-use cellflow_schemas::{RobotStateMsg, Trajectory, Waypoint};
-use nalgebra::{Point3, Vector3};
-
-const WAIT: Duration = Duration::from_secs(15);
-
-fn rig() -> (UrSim, ControlLoop) {
-    let sim = UrSim::start(SimConfig::loopback_ephemeral(SimClock::RealTime)).unwrap();
-    let mut config = SinkConfig::new(sim.rtde_addr(), sim.script_addr());
-    config.state_timeout = Duration::from_millis(250);
-    config.stall_reconnect = Duration::from_secs(3);
-    let control = ControlLoop::start(config).unwrap();
-    assert!(control.wait_until(WAIT, |s| s.connected), "the sink never connected: {:?}", control.state());
-    (sim, control)
-}
-
-fn line_from(state: &RobotStateMsg, direction: Vector3<f64>, length: f64) -> Trajectory {
-    let start = isometry_from_ur_pose(&state.tcp_pose).unwrap();
-    let steps = (length / 0.005).round() as usize;
-    let waypoints = (1..=steps)
-        .map(|k| Waypoint {
-            position: Point3::from(
-                start.translation.vector + direction.normalize() * (length * k as f64 / steps as f64),
-            ),
-            orientation: start.rotation,
-            speed: 0.1,
-        })
-        .collect();
-    Trajectory { waypoints }
-}
+use cellflow_robot::ur_rtde_sink::control_loop::ControlLoop;
+use cellflow_robot::ur_sim::{Fault, UrSim};
+use cellflow_schemas::{CheckedTrajectory, MotionState, RobotStateMsg};
+use nalgebra::Vector3;
+use support::{WAIT, checked_line, rig, settled};
 
 /// How many times the simulator started the sink's program.
 fn uploads(sim: &UrSim) -> usize {
@@ -51,15 +26,10 @@ fn commanded_mode(sim: &UrSim) -> i32 {
     sim.with_controller(|c| c.output("input_int_register_25").and_then(|v| v.as_i32()).unwrap_or(-1))
 }
 
-fn settled(sim: &UrSim) -> [f64; 6] {
-    assert!(sim.wait_until(WAIT, |c| c.joint_speeds() == [0.0; 6]), "the arm never came to rest");
-    sim.with_controller(|c| c.joints())
-}
-
 /// Runs a 2 cm trajectory to its end.
 fn run_one(sim: &UrSim, control: &ControlLoop) {
     let before = control.state().trajectories_completed;
-    control.execute(line_from(&control.state(), Vector3::new(0.0, 0.0, -1.0), 0.02));
+    control.execute(checked_line(&control.state(), Vector3::new(0.0, 0.0, -1.0), 0.02, 0.1));
     assert!(control.wait_until(WAIT, |s| s.trajectories_completed > before), "{:?}", control.state());
     settled(sim);
 }
@@ -67,7 +37,7 @@ fn run_one(sim: &UrSim, control: &ControlLoop) {
 /// Starts a 15 cm trajectory and returns once the arm has moved 1 cm.
 fn start_long(control: &ControlLoop) {
     let start = control.state();
-    control.execute(line_from(&start, Vector3::new(0.0, 1.0, 0.0), 0.15));
+    control.execute(checked_line(&start, Vector3::new(0.0, 1.0, 0.0), 0.15, 0.1));
     let moved = |s: &RobotStateMsg| {
         Vector3::new(s.tcp_pose[0] - start.tcp_pose[0], s.tcp_pose[1] - start.tcp_pose[1], 0.0).norm() > 0.01
     };
@@ -86,13 +56,15 @@ fn dashboard(sim: &UrSim, command: &str) -> String {
     line.trim().to_string()
 }
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum Stop {
     Protective,
     Emergency,
     Program,
     Stall,
     Drop,
+    /// The controller gets no setpoints: the program holds, then its RTDE watchdog ends it.
+    Watchdog,
 }
 
 fn inject(sim: &UrSim, control: &ControlLoop, stop: Stop) {
@@ -113,6 +85,18 @@ fn inject(sim: &UrSim, control: &ControlLoop, stop: Stop) {
             sim.inject(Fault::DropConnections);
             assert!(control.wait_until(WAIT, |s| s.reconnects > before && s.connected), "{:?}", control.state());
         }
+        Stop::Watchdog => {
+            sim.inject(Fault::DropInputs { cycles: 250 });
+            assert!(
+                sim.wait_until(WAIT, |c| c.log_lines().any(|l| l.contains("RTDE watchdog"))),
+                "the watchdog never tripped"
+            );
+            assert!(
+                control.wait_until(WAIT, |s| s.last_fault.as_deref() == Some("the control program stopped")),
+                "{:?}",
+                control.state()
+            );
+        }
     }
     // The stop is over (cleared, data flowing again, reconnected) when the test goes on.
     if matches!(stop, Stop::Protective | Stop::Emergency) {
@@ -122,23 +106,44 @@ fn inject(sim: &UrSim, control: &ControlLoop, stop: Stop) {
     }
 }
 
-/// After the stop: the arm rests, and for well over the sink's re-upload delay nothing moves,
-/// the program is not started again and the sink commands "hold".
+/// After the stop: the arm rests, and for well over the old re-upload delay nothing moves, the
+/// program is not started again and the sink commands "hold". Where the stop left no program
+/// running, an operator then moves the arm by hand (freedrive), and it stays where they put it:
+/// the sink does not servo back to a target it had before the stop.
 fn nothing_moves_after(sim: &UrSim, control: &ControlLoop, stop: Stop, uploads_before: usize) {
-    let rest = settled(sim);
-    for _ in 0..15 {
-        std::thread::sleep(Duration::from_millis(100));
-        let (q, qd) = sim.with_controller(|c| (c.joints(), c.joint_speeds()));
-        assert_eq!(q, rest, "{stop:?}: the arm moved after the stop");
-        assert_eq!(qd, [0.0; 6], "{stop:?}: the arm moved after the stop");
+    let mut rest = settled(sim);
+    let check = |rest: [f64; 6]| {
+        for _ in 0..8 {
+            std::thread::sleep(Duration::from_millis(100));
+            let (q, qd) = sim.with_controller(|c| (c.joints(), c.joint_speeds()));
+            assert_eq!(q, rest, "{stop:?}: the arm moved after the stop");
+            assert_eq!(qd, [0.0; 6], "{stop:?}: the arm moved after the stop");
+        }
+    };
+    check(rest);
+    if sim.with_controller(|c| !c.is_program_running()) {
+        rest[0] += 0.05;
+        sim.move_by_hand(rest).unwrap();
+        check(rest);
     }
     assert_eq!(uploads(sim), uploads_before, "{stop:?}: the program was uploaded again without a new trajectory");
     assert_eq!(commanded_mode(sim), 0, "{stop:?}: the sink still commands servo: {:?}", control.state());
 }
 
-/// A new trajectory after the stop runs, from where the arm is now.
-fn a_new_trajectory_moves_again(sim: &UrSim, control: &ControlLoop) {
+/// A trajectory checked before the stop is refused after it, and the arm stays; one checked from
+/// where the arm is now runs.
+fn only_a_trajectory_checked_after_the_stop_moves(sim: &UrSim, control: &ControlLoop, before_stop: CheckedTrajectory) {
     let rest = sim.with_controller(|c| c.joints());
+    let old_id = before_stop.id.clone();
+    control.execute(before_stop);
+    assert!(
+        control.wait_until(WAIT, |s| matches!(&s.motion, MotionState::Stopped { reason }
+            if reason.starts_with(&format!("trajectory {old_id} refused")))),
+        "{:?}",
+        control.state()
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(sim.with_controller(|c| c.joints()), rest, "a trajectory from before the stop moved the arm");
     run_one(sim, control);
     assert_ne!(sim.with_controller(|c| c.joints()), rest);
 }
@@ -146,20 +151,22 @@ fn a_new_trajectory_moves_again(sim: &UrSim, control: &ControlLoop) {
 fn idle_case(stop: Stop) {
     let (sim, control) = rig();
     run_one(&sim, &control);
+    let before_stop = checked_line(&control.state(), Vector3::new(0.0, 0.0, 1.0), 0.02, 0.1);
     let before = uploads(&sim);
     inject(&sim, &control, stop);
     nothing_moves_after(&sim, &control, stop, before);
-    a_new_trajectory_moves_again(&sim, &control);
+    only_a_trajectory_checked_after_the_stop_moves(&sim, &control, before_stop);
 }
 
 fn streaming_case(stop: Stop) {
     let (sim, control) = rig();
     run_one(&sim, &control);
+    let before_stop = checked_line(&control.state(), Vector3::new(0.0, 0.0, 1.0), 0.02, 0.1);
     start_long(&control);
     let before = uploads(&sim);
     inject(&sim, &control, stop);
     nothing_moves_after(&sim, &control, stop, before);
-    a_new_trajectory_moves_again(&sim, &control);
+    only_a_trajectory_checked_after_the_stop_moves(&sim, &control, before_stop);
 }
 
 #[test]
@@ -188,6 +195,11 @@ fn idle_dropped_connection() {
 }
 
 #[test]
+fn idle_watchdog_trip() {
+    idle_case(Stop::Watchdog);
+}
+
+#[test]
 fn streaming_protective_stop() {
     streaming_case(Stop::Protective);
 }
@@ -210,4 +222,9 @@ fn streaming_stalled_data() {
 #[test]
 fn streaming_dropped_connection() {
     streaming_case(Stop::Drop);
+}
+
+#[test]
+fn streaming_watchdog_trip() {
+    streaming_case(Stop::Watchdog);
 }

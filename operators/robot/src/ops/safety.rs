@@ -1,23 +1,30 @@
 //! `robot/safety`: the gate ([`crate::safety`]) as an operator. A trajectory that passes is
-//! forwarded on `accepted` with its joint path attached; a refused one is an error naming the
-//! waypoint and the reason (the engine reports it with the node id), and nothing is forwarded.
+//! forwarded on `accepted` as a `cellflow/CheckedTrajectory`: the timed joint path the arm plays
+//! back, the start it was checked from, the arm, TCP, frames and limits. A refused one is an
+//! error naming the waypoint and the reason (the engine reports it with the node id), and
+//! nothing is forwarded. This is the only operator that produces `cellflow/CheckedTrajectory`.
 //!
-//! Start configuration. The first waypoint is checked against the joints the arm starts from:
-//! the latest `cellflow/RobotState` on the optional `state` input when a connected driver or
-//! simulator has published one, else the `start_joints` parameter.
+//! Start configuration. With the `state` input wired (the arm driver's `cellflow/RobotState`,
+//! through a feedback edge), every trajectory is checked from the arm's measured joints: the
+//! gate does not check while it has no state newer than `max_state_age_ms`, or while that
+//! state shows the arm moving or stopped by its safety system; it waits up to `state_wait_ms`
+//! for one and says so, then refuses. Without it, the `start_joints` parameter is the start,
+//! and the message says so (the driver still compares it with the arm before moving).
 //!
-//! Collision. With a `scene` file the gate also checks the arm links and the held tool
-//! (`tool_capsules`, in the TCP frame) against the scene's obstacles
-//! ([`crate::safety::collision`]). The scene is in the trajectory's (world) frame;
-//! `base_from_world` places the robot in it.
+//! Frames. The trajectory's waypoints are in the planner's frame; `base_from_world` places the
+//! robot base in it. The gate converts once, and what it forwards is joint space, in no frame.
+//! The scene for the collision check is in the planner's (world) frame.
 
 use std::f64::consts::TAU;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
-use cellflow_api::schemas::{RobotStateMsg, Structured, StructuredView, TrajectoryMsg, type_names};
+use cellflow_api::schemas::{
+    CheckedStart, RobotStateMsg, StartSource, Structured, StructuredView, TrajectoryMsg, type_names,
+};
 use cellflow_api::{
-    InitContext, Input, ListLen, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
-    ParamType, Params, PortSpec, PortType, PoseConvention, QueuePolicy,
+    InitContext, Input, ListLen, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError,
+    ParamSpec, ParamType, Params, PortSpec, PortType, PoseConvention, QueuePolicy,
 };
 use nalgebra::{Isometry3, Point3};
 
@@ -26,19 +33,47 @@ use crate::kinematics::{ArmModel, Joints};
 use crate::safety::collision::{CapsuleSpec, CollisionModel, Scene};
 use crate::safety::{SafetyGate, SafetyLimits, WorkspaceBox};
 
+/// A measured joint speed above this (rad/s) means the arm is moving: no check starts from it.
+const MOVING: f64 = 1e-3;
+
+/// The latest usable arm state.
+struct Measured {
+    joints: Joints,
+    controller_time: f64,
+    moving: bool,
+    safety_stop: bool,
+    received: Instant,
+}
+
+/// A trajectory waiting for a fresh arm state.
+struct Pending {
+    msg: TrajectoryMsg,
+    timestamp_ns: u64,
+    since: Instant,
+}
+
 pub struct SafetyOperator {
     gate: SafetyGate,
+    node: String,
     start: Joints,
+    tolerance: f64,
+    state_wired: bool,
+    max_state_age: Duration,
+    state_wait: Duration,
+    measured: Option<Measured>,
+    pending: Option<Pending>,
+    checked: u64,
 }
 
 impl Operator for SafetyOperator {
     fn spec() -> OperatorSpec {
+        let millis = |max| ParamType::Int { min: Some(0), max: Some(max) };
         OperatorSpec::new(
             "robot/safety",
             OperatorKind::Transform,
-            "Refuses trajectories that are unreachable, leave the workspace, or break joint, speed or acceleration limits",
+            "Checks trajectories from the arm's measured state (reach, workspace, joint, speed and acceleration limits, collisions) and times the joint path the arm runs",
         )
-        .input(PortSpec::new("trajectory", PortType::Named(type_names::TRAJECTORY), "TCP waypoints"))
+        .input(PortSpec::new("trajectory", PortType::Named(type_names::TRAJECTORY), "TCP waypoints, planner frame"))
         .input(
             PortSpec::new("state", PortType::Named(type_names::ROBOT_STATE), "the arm now: its joints start the check")
                 .optional()
@@ -46,15 +81,33 @@ impl Operator for SafetyOperator {
         )
         .output(PortSpec::new(
             "accepted",
-            PortType::Named(type_names::TRAJECTORY),
-            "the same waypoints with their joint path",
+            PortType::Named(type_names::CHECKED_TRAJECTORY),
+            "the checked, timed joint path, for an arm driver",
         ))
         .param(ParamSpec::with_default("model", ParamType::Choice(&["ur5", "ur5e", "ur10e"]), "ur5", "arm model"))
         .param(ParamSpec::with_default(
             "start_joints",
             ParamType::FloatList { len: ListLen::exactly(6), min: Some(-TAU), max: Some(TAU) },
             [0.0, -1.9, 1.9, -1.57, -1.57, 0.0],
-            "joint angles (rad, base to wrist 3) the arm starts from, until a robot state input exists",
+            "joint angles (rad, base to wrist 3) the arm starts from when no `state` input is wired",
+        ))
+        .param(ParamSpec::with_default(
+            "start_tolerance",
+            ParamType::Float { min: Some(1e-6), max: Some(0.5) },
+            0.01,
+            "the driver refuses the path when a measured joint differs from its start by more (rad)",
+        ))
+        .param(ParamSpec::with_default(
+            "max_state_age_ms",
+            ParamType::Int { min: Some(1), max: Some(60_000) },
+            200i64,
+            "check only from an arm state at most this old",
+        ))
+        .param(ParamSpec::with_default(
+            "state_wait_ms",
+            millis(600_000),
+            5000i64,
+            "how long a trajectory waits for a fresh arm state (at rest, no safety stop) before it is refused",
         ))
         .param(ParamSpec::with_default(
             "workspace",
@@ -70,15 +123,27 @@ impl Operator for SafetyOperator {
         ))
         .param(ParamSpec::with_default(
             "max_tcp_acceleration",
-            ParamType::Float { min: Some(0.0), max: Some(20.0) },
+            ParamType::Float { min: Some(1e-3), max: Some(20.0) },
             2.5,
-            "m/s²",
+            "m/s²; also the ramps of the timed path",
         ))
         .param(ParamSpec::with_default(
             "max_joint_step",
             ParamType::Float { min: Some(0.0), max: Some(3.2) },
             0.5,
             "largest joint change between waypoints (rad)",
+        ))
+        .param(ParamSpec::with_default(
+            "max_joint_acceleration",
+            ParamType::Float { min: Some(1e-3), max: Some(100.0) },
+            10.0,
+            "largest change of a joint's speed along the timed path (rad/s²)",
+        ))
+        .param(ParamSpec::with_default(
+            "sample_period_ms",
+            ParamType::Float { min: Some(1.0), max: Some(100.0) },
+            8.0,
+            "time between samples of the timed joint path (ms)",
         ))
         .param(ParamSpec::with_default(
             "tcp_offset",
@@ -112,7 +177,7 @@ impl Operator for SafetyOperator {
         ))
     }
 
-    fn new(params: &Params, _ctx: &InitContext) -> Result<SafetyOperator, OperatorError> {
+    fn new(params: &Params, ctx: &InitContext) -> Result<SafetyOperator, OperatorError> {
         let model_name = params.str("model")?;
         let model = ArmModel::by_name(model_name)
             .ok_or_else(|| invalid("model", format!("`{model_name}` is not ur5, ur5e or ur10e")))?;
@@ -130,6 +195,7 @@ impl Operator for SafetyOperator {
             max_tcp_acceleration: params.f64("max_tcp_acceleration")?,
             workspace,
             max_joint_step: params.f64("max_joint_step")?,
+            max_joint_acceleration: params.f64("max_joint_acceleration")?,
         };
         let base_from_world = pose("base_from_world")?;
         let flange_from_tcp = pose("tcp_offset")?;
@@ -145,29 +211,140 @@ impl Operator for SafetyOperator {
                 Some(Arc::new(collision))
             }
         };
-        let gate = SafetyGate { model, limits, base_from_world, flange_from_tcp, collision };
-        Ok(SafetyOperator { gate, start })
+        let sample_period = params.f64("sample_period_ms")? / 1000.0;
+        let gate = SafetyGate { model, limits, base_from_world, flange_from_tcp, collision, sample_period };
+        let millis = |name: &str| -> Result<Duration, OperatorError> {
+            Ok(Duration::from_millis(u64::try_from(params.i64(name)?).unwrap_or(0)))
+        };
+        Ok(SafetyOperator {
+            gate,
+            node: ctx.node_id.clone(),
+            start,
+            tolerance: params.f64("start_tolerance")?,
+            state_wired: ctx.input_names.iter().any(|n| n == "state"),
+            max_state_age: millis("max_state_age_ms")?,
+            state_wait: millis("state_wait_ms")?,
+            measured: None,
+            pending: None,
+            checked: 0,
+        })
     }
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = StructuredView::parse(input.message)?;
         if input.port == "state" {
             let state: RobotStateMsg = view.decode(type_names::ROBOT_STATE)?;
-            if state.connected && state.joints.iter().all(|q| q.is_finite()) {
-                if let Some((joint, value)) = self.gate.model.limit_violation(&state.joints) {
-                    return Err(OperatorError::BadInput(format!(
-                        "robot state: joint {joint} at {value} rad is outside its limits"
-                    )));
-                }
-                self.start = state.joints;
-            }
+            self.take_state(&state)?;
+            return self.check_pending(out);
+        }
+        let msg: TrajectoryMsg = view.decode(type_names::TRAJECTORY)?;
+        if !self.state_wired {
+            return self.check(&msg, view.timestamp_ns, None, out);
+        }
+        if self.pending.is_some() {
+            return Err(OperatorError::BadInput(
+                "trajectory refused: another one is still waiting for a fresh robot state".into(),
+            ));
+        }
+        self.pending = Some(Pending { msg, timestamp_ns: view.timestamp_ns, since: Instant::now() });
+        if let Err(why) = self.usable_state() {
+            out.log(
+                LogLevel::Info,
+                format!("not checking yet: {why}; waiting up to {} ms for one", self.state_wait.as_millis()),
+            );
+        }
+        self.check_pending(out)
+    }
+
+    fn on_stop(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        if self.pending.take().is_some() {
+            let why = self.usable_state().err().unwrap_or_default();
+            out.log(LogLevel::Warn, format!("a trajectory was never checked: {why}"));
+        }
+        Ok(())
+    }
+}
+
+impl SafetyOperator {
+    /// Keeps a state the arm driver measured (connected, finite, within the joint limits).
+    fn take_state(&mut self, state: &RobotStateMsg) -> Result<(), OperatorError> {
+        if !state.connected || !state.joints.iter().chain(&state.joint_speeds).all(|q| q.is_finite()) {
             return Ok(());
         }
-        let mut msg: TrajectoryMsg = view.decode(type_names::TRAJECTORY)?;
+        if let Some((joint, value)) = self.gate.model.limit_violation(&state.joints) {
+            return Err(OperatorError::BadInput(format!("robot state: joint {joint} at {value} rad is outside its limits")));
+        }
+        self.measured = Some(Measured {
+            joints: state.joints,
+            controller_time: state.controller_time,
+            moving: state.joint_speeds.iter().any(|v| v.abs() > MOVING),
+            safety_stop: state.protective_stop || state.emergency_stop,
+            received: Instant::now(),
+        });
+        Ok(())
+    }
+
+    /// The measured state a check may start from, or why there is none.
+    fn usable_state(&self) -> Result<&Measured, String> {
+        let age_limit = self.max_state_age.as_millis();
+        let Some(m) = &self.measured else {
+            return Err(format!("no robot state on `state` yet (one newer than {age_limit} ms is needed)"));
+        };
+        let age = m.received.elapsed();
+        if age > self.max_state_age {
+            return Err(format!("no robot state newer than {age_limit} ms (the last is {} ms old)", age.as_millis()));
+        }
+        if m.safety_stop {
+            return Err("the arm is in a protective or emergency stop".into());
+        }
+        if m.moving {
+            return Err("the arm is moving".into());
+        }
+        Ok(m)
+    }
+
+    /// Checks the waiting trajectory once a usable state is there; refuses it once it has waited
+    /// `state_wait`.
+    fn check_pending(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
+        let Some(since) = self.pending.as_ref().map(|p| p.since) else { return Ok(()) };
+        match self.usable_state().map(|m| (m.joints, m.controller_time)) {
+            Ok(start) => {
+                let Some(p) = self.pending.take() else { return Ok(()) };
+                self.check(&p.msg, p.timestamp_ns, Some(start), out)
+            }
+            Err(why) if since.elapsed() >= self.state_wait => {
+                self.pending = None;
+                Err(OperatorError::BadInput(format!(
+                    "trajectory refused: {why}, after waiting {} ms",
+                    self.state_wait.as_millis()
+                )))
+            }
+            Err(_) => Ok(()),
+        }
+    }
+
+    /// Checks `msg` from the measured `start` (joints, controller time) or, when `None`, from the
+    /// `start_joints` parameter; sends what passes.
+    fn check(
+        &mut self,
+        msg: &TrajectoryMsg,
+        timestamp_ns: u64,
+        measured: Option<(Joints, f64)>,
+        out: &mut Outputs<'_>,
+    ) -> Result<(), OperatorError> {
         let trajectory = msg.to_trajectory().map_err(|e| OperatorError::BadInput(format!("trajectory: {e}")))?;
-        let checked = self.gate.check(&trajectory, &self.start).map_err(|r| OperatorError::BadInput(r.to_string()))?;
-        msg.joints = Some(checked.joints);
-        out.send("accepted", Structured::encode(type_names::TRAJECTORY, &msg, view.timestamp_ns)?)?;
+        let start = measured.map_or(self.start, |(q, _)| q);
+        let path = self.gate.check(&trajectory, &start).map_err(|r| OperatorError::BadInput(r.to_string()))?;
+        self.checked += 1;
+        let start = CheckedStart {
+            joints: start,
+            tolerance: self.tolerance,
+            source: if measured.is_some() { StartSource::Measured } else { StartSource::Parameter },
+            controller_time: measured.map(|(_, t)| t),
+        };
+        let id = format!("{}#{}", self.node, self.checked);
+        let accepted = self.gate.message(id, &msg.frame_id, start, path, trajectory.len());
+        out.send("accepted", Structured::encode(type_names::CHECKED_TRAJECTORY, &accepted, timestamp_ns)?)?;
         Ok(())
     }
 }
@@ -196,7 +373,7 @@ fn invalid(name: &str, reason: String) -> OperatorError {
 mod tests {
     use cellflow_api::MessageBuf;
     use cellflow_api::harness::RecordingEmitter;
-    use cellflow_api::schemas::RobotStateMsg;
+    use cellflow_api::schemas::{CheckedTrajectory, CheckedTrajectoryMsg, RobotStateMsg};
     use nalgebra::{Translation3, Vector3};
 
     use super::*;
@@ -221,29 +398,56 @@ mod tests {
         TrajectoryMsg::from_trajectory("world", &path)
     }
 
+    fn feed(op: &mut SafetyOperator, rec: &mut RecordingEmitter, port: &str, message: &MessageBuf) -> Result<(), OperatorError> {
+        let spec = SafetyOperator::spec();
+        op.on_input(Input { port, index: usize::from(port == "state"), message }, &mut rec.outputs(&spec))
+    }
+
+    fn trajectory_message(msg: &TrajectoryMsg) -> MessageBuf {
+        Structured::encode(type_names::TRAJECTORY, msg, 7).unwrap()
+    }
+
     fn run(params: &Params, msg: &TrajectoryMsg) -> (Result<(), OperatorError>, RecordingEmitter) {
         let mut op = SafetyOperator::new(params, &InitContext::new("safety")).unwrap();
-        let spec = SafetyOperator::spec();
         let mut recorder = RecordingEmitter::default();
-        let message = Structured::encode(type_names::TRAJECTORY, msg, 7).unwrap();
-        let result =
-            op.on_input(Input { port: "trajectory", index: 0, message: &message }, &mut recorder.outputs(&spec));
+        let result = feed(&mut op, &mut recorder, "trajectory", &trajectory_message(msg));
         (result, recorder)
     }
 
+    fn accepted(message: &MessageBuf) -> (CheckedTrajectoryMsg, CheckedTrajectory) {
+        let msg: CheckedTrajectoryMsg =
+            StructuredView::parse(message).unwrap().decode(type_names::CHECKED_TRAJECTORY).unwrap();
+        let checked = msg.to_checked().unwrap();
+        (msg, checked)
+    }
+
     #[test]
-    fn a_planned_hammering_motion_passes_with_its_joint_path() {
+    fn a_planned_hammering_motion_passes_as_a_timed_joint_path() {
         let msg = hammering();
         let (result, recorder) = run(&defaults(), &msg);
         result.unwrap();
-        let accepted: TrajectoryMsg =
-            StructuredView::parse(&recorder.sent[0].1).unwrap().decode(type_names::TRAJECTORY).unwrap();
-        let joints = accepted.joints.unwrap();
-        assert_eq!(joints.len(), msg.waypoints.len());
-        for (q, w) in joints.iter().zip(&msg.waypoints) {
-            let reached = UR5.forward(q).translation.vector;
-            assert!((reached - Vector3::from(w.position)).norm() < 1e-9);
+        let (wire, checked) = accepted(&recorder.sent[0].1);
+        assert_eq!((wire.id.as_str(), wire.arm_model.as_str(), wire.frame_id.as_str()), ("safety#1", "ur5", "base"));
+        assert_eq!(wire.source_frame_id, "world");
+        assert_eq!(wire.waypoint_count, msg.waypoints.len());
+        assert_eq!(checked.start.source, StartSource::Parameter);
+        assert_eq!(checked.path[0].joints, HOME);
+        // Every waypoint is reached by a sample: the path runs through the checked
+        // configurations, and it ends at the last waypoint, at rest.
+        for (i, w) in msg.waypoints.iter().enumerate() {
+            let nearest = checked
+                .path
+                .iter()
+                .map(|s| (UR5.forward(&s.joints).translation.vector - Vector3::from(w.position)).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(nearest < 2e-3, "waypoint {i} is {nearest} m from every sample");
         }
+        let end = UR5.forward(&checked.path.last().unwrap().joints).translation.vector;
+        assert!((end - Vector3::from(msg.waypoints.last().unwrap().position)).norm() < 1e-9);
+        let n = checked.path.len();
+        assert!((checked.path[n - 1].time - checked.path[n - 2].time - 0.008).abs() < 1e-12);
+        // 27.2 cm of path at 0.1 m/s take 2.72 s; the ramps at the stops add to that.
+        assert!(checked.duration() > 2.72 && checked.duration() < 4.0, "{}", checked.duration());
     }
 
     #[test]
@@ -258,6 +462,35 @@ mod tests {
         assert!(err.starts_with("trajectory refused at waypoint "), "{err}");
         assert!(err.contains("outside the workspace box"), "{err}");
         assert!(recorder.sent.is_empty());
+    }
+
+    /// The largest change of a joint's speed between samples (rad/s²).
+    fn peak_joint_acceleration(path: &CheckedTrajectory) -> f64 {
+        let speeds: Vec<Joints> = path
+            .path
+            .windows(2)
+            .map(|w| std::array::from_fn(|j| (w[1].joints[j] - w[0].joints[j]) / (w[1].time - w[0].time)))
+            .collect();
+        let dt = path.path[1].time - path.path[0].time;
+        let mut peak = speeds[0].iter().fold(0.0_f64, |m, v| m.max(v.abs())) / dt;
+        for w in speeds.windows(2) {
+            peak = (0..6).map(|j| (w[1][j] - w[0][j]).abs() / dt).fold(peak, f64::max);
+        }
+        peak
+    }
+
+    #[test]
+    fn a_lower_joint_acceleration_limit_slows_the_ramps_and_holds() {
+        let (fast, recorder) = run(&defaults(), &hammering());
+        fast.unwrap();
+        let (_, fast) = accepted(&recorder.sent[0].1);
+        let (slow, recorder) = run(&defaults().with("max_joint_acceleration", 1.0), &hammering());
+        slow.unwrap();
+        let (_, slow) = accepted(&recorder.sent[0].1);
+        assert!(peak_joint_acceleration(&fast) <= 10.0, "{}", peak_joint_acceleration(&fast));
+        assert!(peak_joint_acceleration(&slow) <= 1.0, "{}", peak_joint_acceleration(&slow));
+        assert!(slow.duration() > fast.duration() + 0.5, "{} vs {}", slow.duration(), fast.duration());
+        assert_eq!(slow.path.last().unwrap().joints, fast.path.last().unwrap().joints, "the same path");
     }
 
     /// A scene file with one 4 cm cube centred `beside` m off (+y) a point 25 cm below the home
@@ -296,38 +529,73 @@ mod tests {
         let (result, recorder) = run(&with_scene(0.2), &hammering());
         result.unwrap();
         assert_eq!(recorder.sent.len(), 1);
+        assert_eq!(accepted(&recorder.sent[0].1).1.limits.collision_margin, Some(0.01));
         // Without the tool the arm itself stays above the cube (the flange goes 16 cm down).
         let bare = defaults().with("scene", scene_with_cube(dir.path(), 0.0).to_str().unwrap());
         run(&bare, &hammering()).0.unwrap();
     }
 
+    fn state(joints: Joints, controller_time: f64) -> MessageBuf {
+        let msg = RobotStateMsg { joints, controller_time, connected: true, ..RobotStateMsg::default() };
+        Structured::encode(type_names::ROBOT_STATE, &msg, 1).unwrap()
+    }
+
+    fn with_state_input(params: &Params) -> SafetyOperator {
+        let ctx = InitContext { node_id: "safety".into(), input_names: vec!["trajectory".into(), "state".into()] };
+        SafetyOperator::new(params, &ctx).unwrap()
+    }
+
     #[test]
-    fn a_robot_state_replaces_the_start_joints() {
-        let mut op = SafetyOperator::new(&defaults(), &InitContext::new("safety")).unwrap();
-        let spec = SafetyOperator::spec();
-        let mut recorder = RecordingEmitter::default();
-        let mut out = recorder.outputs(&spec);
-        let msg = hammering();
-        let trajectory = Structured::encode(type_names::TRAJECTORY, &msg, 7).unwrap();
-        // The arm reports itself half a turn away at the base: the first waypoint is a jump.
+    fn with_a_state_input_the_check_starts_from_the_measured_joints() {
+        let mut op = with_state_input(&defaults());
+        let mut rec = RecordingEmitter::default();
+        let trajectory = trajectory_message(&hammering());
+        // No state yet: the gate waits and says so.
+        feed(&mut op, &mut rec, "trajectory", &trajectory).unwrap();
+        assert!(rec.sent.is_empty());
+        assert!(rec.log_lines().iter().any(|l| l.starts_with("not checking yet: no robot state")), "{:?}", rec.log_lines());
+        // A state that is not connected is no measurement.
+        let offline = RobotStateMsg { joints: HOME, ..RobotStateMsg::default() };
+        feed(&mut op, &mut rec, "state", &Structured::encode(type_names::ROBOT_STATE, &offline, 1).unwrap()).unwrap();
+        assert!(rec.sent.is_empty());
+        // The arm reports itself at home: the waiting trajectory is checked from there.
+        feed(&mut op, &mut rec, "state", &state(HOME, 12.5)).unwrap();
+        assert_eq!(rec.sent.len(), 1);
+        let (_, checked) = accepted(&rec.sent[0].1);
+        assert_eq!(checked.start.source, StartSource::Measured);
+        assert_eq!(checked.start.controller_time, Some(12.5));
+        assert_eq!(checked.start.joints, HOME);
+        // Half a turn away at the base, the first waypoint is a jump: refused.
         let mut turned = HOME;
         turned[0] += 3.0;
-        let state = |joints, connected| RobotStateMsg { joints, connected, ..RobotStateMsg::default() };
-        let feed = |op: &mut SafetyOperator, out: &mut Outputs<'_>, port, message: &MessageBuf| {
-            op.on_input(Input { port, index: usize::from(port == "state"), message }, out)
-        };
-        let not_connected = Structured::encode(type_names::ROBOT_STATE, &state(turned, false), 1).unwrap();
-        feed(&mut op, &mut out, "state", &not_connected).unwrap();
-        feed(&mut op, &mut out, "trajectory", &trajectory).unwrap();
-        let turned_state = Structured::encode(type_names::ROBOT_STATE, &state(turned, true), 2).unwrap();
-        feed(&mut op, &mut out, "state", &turned_state).unwrap();
-        let err = feed(&mut op, &mut out, "trajectory", &trajectory).unwrap_err().to_string();
+        feed(&mut op, &mut rec, "state", &state(turned, 13.0)).unwrap();
+        let err = feed(&mut op, &mut rec, "trajectory", &trajectory).unwrap_err().to_string();
         assert!(err.starts_with("trajectory refused at waypoint 0: joint") && err.contains("would jump"), "{err}");
         let mut wild = HOME;
         wild[1] = 9.0;
-        let bad = Structured::encode(type_names::ROBOT_STATE, &state(wild, true), 3).unwrap();
-        assert!(feed(&mut op, &mut out, "state", &bad).unwrap_err().to_string().contains("outside its limits"));
-        assert_eq!(recorder.sent.len(), 1, "only the check from the start joints passed");
+        assert!(feed(&mut op, &mut rec, "state", &state(wild, 14.0)).unwrap_err().to_string().contains("outside its limits"));
+        assert_eq!(rec.sent.len(), 1);
+    }
+
+    #[test]
+    fn without_a_fresh_state_at_rest_the_gate_refuses_and_says_why() {
+        let params = defaults().with("state_wait_ms", 0i64).with("max_state_age_ms", 1i64);
+        let mut op = with_state_input(&params);
+        let mut rec = RecordingEmitter::default();
+        let trajectory = trajectory_message(&hammering());
+        let err = feed(&mut op, &mut rec, "trajectory", &trajectory).unwrap_err().to_string();
+        assert!(err.contains("no robot state on `state` yet (one newer than 1 ms is needed)"), "{err}");
+        feed(&mut op, &mut rec, "state", &state(HOME, 1.0)).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+        let err = feed(&mut op, &mut rec, "trajectory", &trajectory).unwrap_err().to_string();
+        assert!(err.contains("no robot state newer than 1 ms (the last is"), "{err}");
+        // A moving arm is no start either.
+        let mut op = with_state_input(&defaults().with("state_wait_ms", 0i64));
+        let moving = RobotStateMsg { joints: HOME, joint_speeds: [0.1; 6], connected: true, ..RobotStateMsg::default() };
+        feed(&mut op, &mut rec, "state", &Structured::encode(type_names::ROBOT_STATE, &moving, 1).unwrap()).unwrap();
+        let err = feed(&mut op, &mut rec, "trajectory", &trajectory).unwrap_err().to_string();
+        assert!(err.contains("the arm is moving"), "{err}");
+        assert!(rec.sent.is_empty());
     }
 
     #[test]

@@ -1,5 +1,9 @@
-//! `robot/ur-rtde`: streams trajectories to a Universal Robots controller over RTDE and publishes
-//! the arm's `cellflow/RobotState`. The driver is [`crate::ur_rtde_sink`].
+//! `robot/ur-rtde`: runs checked trajectories on a Universal Robots controller over RTDE and
+//! publishes the arm's `cellflow/RobotState`. The driver is [`crate::ur_rtde_sink`].
+//!
+//! It takes `cellflow/CheckedTrajectory` only — what `robot/safety` produced — so no planner can
+//! be wired to the arm past the gate. The path is played back as joint setpoints; the arm must
+//! be at the path's start (within the path's tolerance) or nothing moves.
 //!
 //! The operator is a source with an input: the engine delivers trajectories between polls, and
 //! each poll publishes the state at `publish_hz`. The control loop runs on its own thread at the
@@ -8,15 +12,15 @@
 use std::net::SocketAddr;
 use std::time::Duration;
 
-use cellflow_api::schemas::{MotionState, Structured, StructuredView, TrajectoryMsg, type_names};
+use cellflow_api::schemas::{CheckedTrajectoryMsg, MotionState, Structured, StructuredView, type_names};
 use cellflow_api::{
     InitContext, Input, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamError, ParamSpec,
     ParamType, Params, PortSpec, PortType, QueuePolicy, SourceState,
 };
 
 use super::{host, port};
+use crate::kinematics::ArmModel;
 use crate::ur_rtde_sink::control_loop::{ControlLoop, SinkConfig};
-use crate::ur_rtde_sink::setpoint_stream::StreamLimits;
 
 /// The `robot/ur-rtde` operator.
 pub struct UrRtdeSink {
@@ -27,25 +31,24 @@ pub struct UrRtdeSink {
     started: std::time::Instant,
 }
 
-fn float(params: &Params, name: &str) -> Result<f64, ParamError> {
-    params.f64(name)
-}
-
 fn millis(params: &Params, name: &str) -> Result<Duration, ParamError> {
     Ok(Duration::from_millis(params.i64(name)?.max(0) as u64))
 }
 
 impl Operator for UrRtdeSink {
     fn spec() -> OperatorSpec {
-        let positive_up_to = |max: f64| ParamType::Float { min: Some(1e-6), max: Some(max) };
         OperatorSpec::new(
             "robot/ur-rtde",
             OperatorKind::Source,
-            "Streams trajectories to a UR arm over RTDE at the controller rate; publishes RobotState",
+            "Runs checked joint paths on a UR arm over RTDE at the controller rate; publishes RobotState",
         )
         .input(
-            PortSpec::new("trajectory", PortType::Named(type_names::TRAJECTORY), "TCP waypoints, robot base frame")
-                .queue(4, QueuePolicy::Block),
+            PortSpec::new(
+                "trajectory",
+                PortType::Named(type_names::CHECKED_TRAJECTORY),
+                "a joint path checked by robot/safety",
+            )
+            .queue(4, QueuePolicy::Block),
         )
         .output(PortSpec::new("state", PortType::Named(type_names::ROBOT_STATE), "arm and driver state"))
         .param(ParamSpec::with_default("host", ParamType::String, "127.0.0.1", "controller IP address"))
@@ -62,24 +65,28 @@ impl Operator for UrRtdeSink {
             "URScript port the control program is sent to",
         ))
         .param(ParamSpec::with_default(
+            "model",
+            ParamType::Choice(&["ur5", "ur5e", "ur10e"]),
+            "ur5",
+            "the arm: paths checked for another model are refused",
+        ))
+        .param(ParamSpec::with_default(
             "rate_hz",
             ParamType::Float { min: Some(0.0), max: Some(500.0) },
             0.0,
             "control rate (Hz); 0 = the controller's (500 e-Series, 125 CB3)",
         ))
-        .param(ParamSpec::with_default("max_tcp_speed", positive_up_to(3.0), 0.25, "TCP speed limit (m/s)"))
-        .param(ParamSpec::with_default(
-            "max_tcp_acceleration",
-            positive_up_to(20.0),
-            1.2,
-            "TCP acceleration limit (m/s²)",
-        ))
-        .param(ParamSpec::with_default("max_angular_speed", positive_up_to(10.0), 1.0, "tool rotation limit (rad/s)"))
         .param(ParamSpec::with_default(
             "watchdog_hz",
             ParamType::Float { min: Some(0.1), max: Some(500.0) },
             10.0,
             "RTDE watchdog minimum update rate (Hz); at most the control rate",
+        ))
+        .param(ParamSpec::with_default(
+            "stale_setpoint_ms",
+            ParamType::Int { min: Some(0), max: Some(1000) },
+            0i64,
+            "setpoint silence before the program holds the arm; 0 = 60 ms at normal priority, 2 cycles with realtime_priority",
         ))
         .param(ParamSpec::with_default(
             "publish_hz",
@@ -92,6 +99,12 @@ impl Operator for UrRtdeSink {
             ParamType::Int { min: Some(1), max: Some(60_000) },
             50i64,
             "no state for this long: stalled data, the arm is held",
+        ))
+        .param(ParamSpec::with_default(
+            "settle_timeout_ms",
+            ParamType::Int { min: Some(1), max: Some(60_000) },
+            1000i64,
+            "after the last setpoint, how long the arm may take to reach the path's end",
         ))
         .param(ParamSpec::with_default(
             "reconnect_max_ms",
@@ -119,22 +132,23 @@ impl Operator for UrRtdeSink {
             SocketAddr::new(ip, port(params, "rtde_port")?),
             SocketAddr::new(ip, port(params, "script_port")?),
         );
-        let rate = float(params, "rate_hz")?;
+        let model = params.str("model")?;
+        config.model = ArmModel::by_name(model)
+            .ok_or_else(|| ParamError::Invalid { name: "model".into(), reason: format!("unknown model `{model}`") })?;
+        let rate = params.f64("rate_hz")?;
         config.rate_hz = (rate > 0.0).then_some(rate);
-        config.limits = StreamLimits {
-            max_tcp_speed: float(params, "max_tcp_speed")?,
-            max_tcp_acceleration: float(params, "max_tcp_acceleration")?,
-            max_angular_speed: float(params, "max_angular_speed")?,
-        };
-        config.watchdog_hz = float(params, "watchdog_hz")?;
+        config.watchdog_hz = params.f64("watchdog_hz")?;
+        let stale = millis(params, "stale_setpoint_ms")?;
+        config.stale_limit = (!stale.is_zero()).then_some(stale);
         config.state_timeout = millis(params, "state_timeout_ms")?;
+        config.settle_timeout = millis(params, "settle_timeout_ms")?;
         config.reconnect_max = millis(params, "reconnect_max_ms")?;
         let priority = params.i64("realtime_priority")?;
         config.realtime_priority = (priority > 0).then_some(priority as i32);
         let control = ControlLoop::start(config).map_err(|e| OperatorError::io("starting the RTDE control loop", e))?;
         Ok(UrRtdeSink {
             control,
-            publish_period: Duration::from_secs_f64(1.0 / float(params, "publish_hz")?),
+            publish_period: Duration::from_secs_f64(1.0 / params.f64("publish_hz")?),
             finish_after: params.i64("finish_after")?.max(0) as u64,
             last_fault: None,
             started: std::time::Instant::now(),
@@ -143,10 +157,13 @@ impl Operator for UrRtdeSink {
 
     fn on_input(&mut self, input: Input<'_>, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         let view = StructuredView::parse(input.message)?;
-        let msg: TrajectoryMsg = view.decode(type_names::TRAJECTORY)?;
-        let trajectory = msg.to_trajectory().map_err(|e| OperatorError::BadInput(format!("trajectory: {e}")))?;
-        out.log(LogLevel::Info, format!("streaming a trajectory of {} waypoints", trajectory.waypoints.len()));
-        self.control.execute(trajectory);
+        let msg: CheckedTrajectoryMsg = view.decode(type_names::CHECKED_TRAJECTORY)?;
+        let path = msg.to_checked().map_err(|e| OperatorError::BadInput(format!("checked trajectory: {e}")))?;
+        out.log(
+            LogLevel::Info,
+            format!("running {}: {} joint samples over {:.2} s", path.id, path.path.len(), path.duration()),
+        );
+        self.control.execute(path);
         Ok(())
     }
 
@@ -178,16 +195,47 @@ impl Operator for UrRtdeSink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kinematics::rotation_vector::isometry_from_ur_pose;
-    use nalgebra::Vector3;
+    use crate::kinematics::UR5;
+    use crate::ur_sim::{HOME_JOINTS, SimClock, SimConfig, UrSim};
+    use cellflow_api::harness::RecordingEmitter;
+    use cellflow_api::schemas::{
+        CheckedLimits, CheckedStart, JointSample, RobotStateMsg, StartSource, Trajectory, TrajectoryMsg, Waypoint,
+    };
+    use nalgebra::{Point3, Vector3};
+
+    /// A joint path from home turning the base 0.05 rad, as a gate would send it.
+    fn checked_from_home() -> CheckedTrajectoryMsg {
+        let path: Vec<JointSample> = (0..=50)
+            .map(|k| {
+                let mut q = HOME_JOINTS;
+                q[0] += 0.001 * k as f64;
+                JointSample { time: 0.008 * k as f64, joints: q }
+            })
+            .collect();
+        CheckedTrajectoryMsg {
+            id: "test#1".into(),
+            arm_model: "ur5".into(),
+            tcp_offset: [0.0; 6],
+            frame_id: "base".into(),
+            source_frame_id: "base".into(),
+            base_from_source: [0.0; 6],
+            start: CheckedStart { joints: HOME_JOINTS, tolerance: 0.01, source: StartSource::Parameter, controller_time: None },
+            limits: CheckedLimits {
+                max_tcp_speed: 1.0,
+                max_tcp_acceleration: 2.5,
+                max_joint_speed: UR5.max_joint_speed,
+                max_joint_acceleration: 10.0,
+                max_joint_step: 0.5,
+                workspace: [-1.0, -1.0, 0.0, 1.0, 1.0, 1.2],
+                collision_margin: None,
+            },
+            waypoint_count: 1,
+            path,
+        }
+    }
 
     #[test]
-    fn a_trajectory_message_moves_the_simulated_arm_and_the_node_finishes() {
-        use crate::ur_sim::{SimClock, SimConfig, UrSim};
-        use cellflow_api::harness::RecordingEmitter;
-        use cellflow_api::schemas::{RobotStateMsg, Trajectory, Waypoint};
-        use nalgebra::Point3;
-
+    fn a_checked_path_moves_the_simulated_arm_and_the_node_finishes() {
         let sim = UrSim::start(SimConfig::loopback_ephemeral(SimClock::RealTime)).unwrap();
         let spec = UrRtdeSink::spec();
         let params = spec
@@ -197,27 +245,58 @@ mod tests {
             .with("finish_after", 1i64);
         let mut op = UrRtdeSink::new(&params, &InitContext::new("arm")).unwrap();
         let mut rec = RecordingEmitter::default();
-        assert!(op.control.wait_until(Duration::from_secs(15), |s| s.connected && s.program_running));
-        let start = isometry_from_ur_pose(&sim.with_controller(|c| c.tcp_pose())).unwrap();
-        let target = Point3::from(start.translation.vector + Vector3::new(0.0, 0.0, -0.02));
-        let t = Trajectory { waypoints: vec![Waypoint { position: target, orientation: start.rotation, speed: 0.1 }] };
-        let msg = Structured::encode(type_names::TRAJECTORY, &TrajectoryMsg::from_trajectory("base", &t), 1).unwrap();
+        assert!(op.control.wait_until(Duration::from_secs(15), |s| s.connected));
+        let checked = checked_from_home();
+        let end = checked.path.last().unwrap().joints;
+        let msg = Structured::encode(type_names::CHECKED_TRAJECTORY, &checked, 1).unwrap();
         op.on_input(Input { port: "trajectory", index: 0, message: &msg }, &mut rec.outputs(&spec)).unwrap();
         let mut polls = 0;
         while op.poll_source(&mut rec.outputs(&spec)).unwrap() == SourceState::Continue {
             // The harness does not sleep; pace the polls here, bounded.
             std::thread::sleep(Duration::from_millis(10));
             polls += 1;
-            assert!(polls < 1500, "the node never finished");
+            assert!(polls < 1500, "the node never finished: {:?}", op.control.state());
         }
         let last: RobotStateMsg =
             StructuredView::parse(&rec.sent.last().unwrap().1).unwrap().decode(type_names::ROBOT_STATE).unwrap();
         assert_eq!(last.trajectories_completed, 1);
-        assert!((Point3::new(last.tcp_pose[0], last.tcp_pose[1], last.tcp_pose[2]) - target).norm() < 1e-4);
-        assert!(rec.log_lines().iter().any(|l| l.contains("streaming a trajectory of 1 waypoints")));
+        assert_eq!(last.trajectory_id.as_deref(), Some("test#1"));
+        assert!((0..6).all(|j| (last.joints[j] - end[j]).abs() < 1e-9), "{:?} vs {end:?}", last.joints);
+        assert!(rec.log_lines().iter().any(|l| l.contains("running test#1: 51 joint samples over 0.40 s")));
+    }
+
+    #[test]
+    fn an_unchecked_trajectory_or_a_bad_path_is_refused_and_nothing_moves() {
+        let sim = UrSim::start(SimConfig::loopback_ephemeral(SimClock::RealTime)).unwrap();
+        let spec = UrRtdeSink::spec();
+        let params = spec
+            .default_params()
+            .with("rtde_port", i64::from(sim.rtde_addr().port()))
+            .with("script_port", i64::from(sim.script_addr().port()));
+        let mut op = UrRtdeSink::new(&params, &InitContext::new("arm")).unwrap();
+        let mut rec = RecordingEmitter::default();
+        let give = |op: &mut UrRtdeSink, rec: &mut RecordingEmitter, msg| {
+            op.on_input(Input { port: "trajectory", index: 0, message: &msg }, &mut rec.outputs(&spec))
+        };
+        // A planner's trajectory is not what the arm takes, even sent on its port.
+        let start = UR5.forward(&HOME_JOINTS);
+        let target = Point3::from(start.translation.vector + Vector3::new(0.0, 0.0, -0.02));
+        let t = Trajectory { waypoints: vec![Waypoint { position: target, orientation: start.rotation, speed: 0.1 }] };
+        let unchecked = Structured::encode(type_names::TRAJECTORY, &TrajectoryMsg::from_trajectory("base", &t), 1).unwrap();
+        let err = give(&mut op, &mut rec, unchecked).unwrap_err().to_string();
+        assert!(err.contains(type_names::CHECKED_TRAJECTORY), "{err}");
+        // A checked path with a jump in it (edited after the gate) is refused at decoding.
+        let mut jumping = checked_from_home();
+        jumping.path[20].joints[1] += 0.5;
+        let bad = Structured::encode(type_names::CHECKED_TRAJECTORY, &jumping, 2).unwrap();
+        let err = give(&mut op, &mut rec, bad).unwrap_err().to_string();
+        assert!(err.contains("path[20].joints: joint 1 would turn at"), "{err}");
         // A malformed message is a clear error, not a crash.
-        let bad = Structured::encode(type_names::TRAJECTORY, &serde_json::json!({"frame_id": 3}), 2).unwrap();
-        assert!(op.on_input(Input { port: "trajectory", index: 0, message: &bad }, &mut rec.outputs(&spec)).is_err());
+        let junk = Structured::encode(type_names::CHECKED_TRAJECTORY, &serde_json::json!({"id": 3}), 3).unwrap();
+        assert!(give(&mut op, &mut rec, junk).is_err());
+        std::thread::sleep(Duration::from_millis(200));
+        assert_eq!(sim.with_controller(|c| c.joints()), HOME_JOINTS);
+        assert!(!sim.with_controller(|c| c.is_program_running()), "nothing was uploaded");
     }
 
     #[test]

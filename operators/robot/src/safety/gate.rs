@@ -26,14 +26,23 @@
 //!
 //! A collision on the way to waypoint i is reported at waypoint i. Self-collision of the arm is
 //! not checked.
+//!
+//! The accepted path is then timed ([`crate::safety::timing`]: ramps from and to rest at the
+//! start, the end and the stop points, within the TCP acceleration limit, never faster than the
+//! timing above) and sampled every `sample_period` as joint configurations, linear in joint space
+//! between the checked ones; every sample step is checked against the joint speed limits and
+//! every change of joint velocity against `max_joint_acceleration`. Those samples are what the
+//! arm plays back: the arm runs exactly the configurations checked here.
 
 use std::sync::Arc;
 
-use cellflow_schemas::{Trajectory, Waypoint};
+use cellflow_schemas::{CheckedLimits, CheckedStart, CheckedTrajectoryMsg, JointSample, Trajectory, Waypoint};
 use nalgebra::{Isometry3, Point3, Vector3};
 
+use crate::kinematics::rotation_vector::ur_pose_from_isometry;
 use crate::kinematics::{ArmModel, Joints};
 use crate::safety::collision::CollisionModel;
+use crate::safety::timing::{Segment, TimingError, sample_joints};
 
 /// A waypoint where the path turns by more than this is a stop point (see the module doc).
 pub const STOP_CORNER_DEG: f64 = 45.0;
@@ -83,6 +92,8 @@ pub struct SafetyLimits {
     pub workspace: WorkspaceBox,
     /// rad: the most any joint may move between consecutive waypoints.
     pub max_joint_step: f64,
+    /// rad/s²: the largest change of any joint's speed between samples of the timed path.
+    pub max_joint_acceleration: f64,
 }
 
 impl Default for SafetyLimits {
@@ -92,6 +103,7 @@ impl Default for SafetyLimits {
             max_tcp_acceleration: 2.5,
             workspace: WorkspaceBox { min: Point3::new(-1.0, -1.0, 0.0), max: Point3::new(1.0, 1.0, 1.2) },
             max_joint_step: 0.5,
+            max_joint_acceleration: 10.0,
         }
     }
 }
@@ -120,6 +132,10 @@ pub enum RefusalReason {
     Acceleration { acceleration: f64, limit: f64 },
     #[error("link `{link}` collides with obstacle `{obstacle}` ({distance:.4} m apart, margin {margin} m)")]
     Collision { link: String, obstacle: String, distance: f64, margin: f64 },
+    #[error("joint {joint} would accelerate at {acceleration:.3} rad/s² (limit {limit} rad/s²)")]
+    JointAcceleration { joint: usize, acceleration: f64, limit: f64 },
+    #[error("the path cannot be timed: {0}")]
+    Timing(TimingError),
 }
 
 /// A refused trajectory: the first waypoint that breaks a rule, and the rule.
@@ -133,11 +149,16 @@ pub struct Refusal {
 
 /// The joint-space path of an accepted trajectory.
 #[derive(Clone, Debug, PartialEq)]
-pub struct CheckedTrajectory {
+pub struct JointPath {
     /// One configuration per waypoint, continuous from the start joints.
     pub joints: Vec<Joints>,
     /// Duration of the segment ending at each waypoint (s), under the gate's timing model.
     pub durations: Vec<f64>,
+    /// The segment ending at each waypoint in the path coordinate of the timing.
+    pub segments: Vec<Segment>,
+    /// The timed path the arm plays back: the start at time 0, then one sample per
+    /// [`SafetyGate::sample_period`].
+    pub samples: Vec<JointSample>,
 }
 
 /// The gate for one arm in one cell.
@@ -151,7 +172,13 @@ pub struct SafetyGate {
     pub flange_from_tcp: Isometry3<f64>,
     /// The arm, its tool and the scene; `None`: no collision check.
     pub collision: Option<Arc<CollisionModel>>,
+    /// Time between samples of the timed path (s).
+    pub sample_period: f64,
 }
+
+/// The default time between samples of the timed path: 8 ms, one CB3 controller cycle and four
+/// e-Series cycles (the arm interpolates linearly in joint space in between).
+pub const SAMPLE_PERIOD: f64 = 0.008;
 
 impl SafetyGate {
     pub fn new(model: ArmModel, limits: SafetyLimits) -> SafetyGate {
@@ -161,11 +188,13 @@ impl SafetyGate {
             base_from_world: Isometry3::identity(),
             flange_from_tcp: Isometry3::identity(),
             collision: None,
+            sample_period: SAMPLE_PERIOD,
         }
     }
 
-    /// Checks `trajectory` (TCP poses, world frame) starting from the arm at `start`.
-    pub fn check(&self, trajectory: &Trajectory, start: &Joints) -> Result<CheckedTrajectory, Refusal> {
+    /// Checks `trajectory` (TCP poses, world frame) starting from the arm at `start`, and times
+    /// the accepted path.
+    pub fn check(&self, trajectory: &Trajectory, start: &Joints) -> Result<JointPath, Refusal> {
         let tcp_from_flange = self.flange_from_tcp.inverse();
         let start_tcp = self.model.forward(start) * self.flange_from_tcp;
         let mut previous_joints = *start;
@@ -173,6 +202,8 @@ impl SafetyGate {
         let mut previous_velocity: Option<(Vector3<f64>, f64)> = None;
         let mut joints = Vec::with_capacity(trajectory.len());
         let mut durations = Vec::with_capacity(trajectory.len());
+        let mut segments = Vec::with_capacity(trajectory.len());
+        let mut previous_tangent: Option<Joints> = None;
         for (index, waypoint) in trajectory.waypoints.iter().enumerate() {
             let refuse = |reason| Refusal { waypoint: index, reason };
             let base_from_tcp = self.check_pose(waypoint).map_err(refuse)?;
@@ -200,10 +231,15 @@ impl SafetyGate {
             }
 
             // 6. Acceleration between consecutive moving segments (not across a stop point).
+            let mut stop_before = false;
             if length > 1e-9 {
                 let velocity = step * (waypoint.speed / length);
+                let smooth = |before: &Vector3<f64>| {
+                    velocity.dot(before) >= STOP_CORNER_DEG.to_radians().cos() * velocity.norm() * before.norm()
+                };
+                stop_before = previous_velocity.is_some_and(|(before, _)| !smooth(&before));
                 if let Some((before, before_duration)) = previous_velocity
-                    && velocity.dot(&before) >= STOP_CORNER_DEG.to_radians().cos() * velocity.norm() * before.norm()
+                    && smooth(&before)
                 {
                     let acceleration = (velocity - before).norm() / ((duration + before_duration) / 2.0);
                     if acceleration > self.limits.max_tcp_acceleration {
@@ -228,12 +264,131 @@ impl SafetyGate {
                 }));
             }
 
+            // A turn in place covers, at its speed, the distance its duration takes.
+            let path_length = if length > 1e-9 { length } else { duration * waypoint.speed };
+            segments.push(self.timing_segment(&previous_joints, &q, path_length, waypoint.speed, stop_before, &mut previous_tangent));
             joints.push(q);
             durations.push(duration);
             previous_joints = q;
             previous_position = position;
         }
-        Ok(CheckedTrajectory { joints, durations })
+        let samples = self.timed(start, &joints, &segments, trajectory.len())?;
+        Ok(JointPath { joints, durations, segments, samples })
+    }
+
+    /// The segment from `from` to `to` in the timing's path coordinate. Within a segment the
+    /// joints change by `t = Δq / length` per metre, so a path acceleration `a` is a joint
+    /// acceleration `a·|t|`; at a junction the joint velocity turns by `u·|Δt|` within about one
+    /// sample. The ramps get two thirds of the joint acceleration limit (the last braking step
+    /// of a ramp can change the speed by up to two steps, as the distance left is rarely a whole
+    /// number of them) and the junction one third, so a sample that straddles a junction during
+    /// a ramp stays within it: the segment's acceleration is at most
+    /// `max_joint_acceleration / (3·|t|)`, the junction's speed at most
+    /// `max_joint_acceleration·dt / (3·|Δt|)` (`|·|` the largest joint).
+    fn timing_segment(
+        &self,
+        from: &Joints,
+        to: &Joints,
+        length: f64,
+        cap: f64,
+        stop_before: bool,
+        previous_tangent: &mut Option<Joints>,
+    ) -> Segment {
+        let largest = |v: &Joints| v.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+        let third = self.limits.max_joint_acceleration / 3.0;
+        let mut accel = self.limits.max_tcp_acceleration;
+        let mut junction_limit = f64::INFINITY;
+        if length > 1e-12 {
+            let tangent: Joints = std::array::from_fn(|j| (to[j] - from[j]) / length);
+            if largest(&tangent) > 0.0 {
+                accel = accel.min(third / largest(&tangent));
+            }
+            if let Some(before) = previous_tangent {
+                let turn: Joints = std::array::from_fn(|j| tangent[j] - before[j]);
+                if largest(&turn) > 0.0 {
+                    junction_limit = third * self.sample_period / largest(&turn);
+                }
+            }
+            *previous_tangent = Some(tangent);
+        }
+        Segment { length, cap, accel, junction_limit, stop_before }
+    }
+
+    /// The timed samples of the accepted path, each step within the joint speed limits and each
+    /// change of joint speed within `max_joint_acceleration`; a violation is reported at the
+    /// waypoint the sample lies before.
+    fn timed(
+        &self,
+        start: &Joints,
+        joints: &[Joints],
+        segments: &[Segment],
+        waypoints: usize,
+    ) -> Result<Vec<JointSample>, Refusal> {
+        let last = waypoints.saturating_sub(1);
+        let dt = self.sample_period;
+        let (samples, on_the_way_to) = sample_joints(start, joints, segments, dt)
+            .map_err(|e| Refusal { waypoint: last, reason: RefusalReason::Timing(e) })?;
+        let mut previous_speed = [0.0; 6];
+        for (w, &waypoint) in samples.windows(2).zip(&on_the_way_to) {
+            let speed: Joints = std::array::from_fn(|j| (w[1].joints[j] - w[0].joints[j]) / dt);
+            for j in 0..6 {
+                // The tiny slack absorbs rounding of the profile's last partial sample.
+                if speed[j].abs() > self.model.max_joint_speed[j] * (1.0 + 1e-9) {
+                    let reason =
+                        RefusalReason::JointSpeed { joint: j, speed: speed[j].abs(), limit: self.model.max_joint_speed[j] };
+                    return Err(Refusal { waypoint, reason });
+                }
+                let acceleration = (speed[j] - previous_speed[j]).abs() / dt;
+                if acceleration > self.limits.max_joint_acceleration {
+                    let limit = self.limits.max_joint_acceleration;
+                    return Err(Refusal { waypoint, reason: RefusalReason::JointAcceleration { joint: j, acceleration, limit } });
+                }
+            }
+            previous_speed = speed;
+        }
+        // Coming to rest after the last sample.
+        for (j, v) in previous_speed.iter().enumerate() {
+            let acceleration = v.abs() / dt;
+            if acceleration > self.limits.max_joint_acceleration {
+                let limit = self.limits.max_joint_acceleration;
+                return Err(Refusal { waypoint: last, reason: RefusalReason::JointAcceleration { joint: j, acceleration, limit } });
+            }
+        }
+        Ok(samples)
+    }
+
+    /// The message an arm driver takes for `path`, accepted from `start` for a trajectory of
+    /// `waypoint_count` waypoints in frame `source_frame_id`: the path in joint space, and the
+    /// arm, TCP, frames and limits it was checked for.
+    pub fn message(
+        &self,
+        id: String,
+        source_frame_id: &str,
+        start: CheckedStart,
+        path: JointPath,
+        waypoint_count: usize,
+    ) -> CheckedTrajectoryMsg {
+        let w = &self.limits.workspace;
+        CheckedTrajectoryMsg {
+            id,
+            arm_model: self.model.name.to_string(),
+            tcp_offset: ur_pose_from_isometry(&self.flange_from_tcp),
+            frame_id: "base".into(),
+            source_frame_id: source_frame_id.to_string(),
+            base_from_source: ur_pose_from_isometry(&self.base_from_world),
+            start,
+            limits: CheckedLimits {
+                max_tcp_speed: self.limits.max_tcp_speed,
+                max_tcp_acceleration: self.limits.max_tcp_acceleration,
+                max_joint_speed: self.model.max_joint_speed,
+                max_joint_acceleration: self.limits.max_joint_acceleration,
+                max_joint_step: self.limits.max_joint_step,
+                workspace: [w.min.x, w.min.y, w.min.z, w.max.x, w.max.y, w.max.z],
+                collision_margin: self.collision.as_ref().map(|c| c.margin()),
+            },
+            waypoint_count,
+            path: path.samples,
+        }
     }
 
     /// Rules 1 and 2; returns `base_from_tcp`.

@@ -2,13 +2,22 @@
 //! advanced one control cycle at a time by [`Controller::cycle`]. No threads, no sockets, no
 //! clock: the servers around it decide when a cycle happens (real time or lockstep).
 //!
-//! Motion model. Each cycle every joint moves toward its target by at most its speed limit times
-//! the period (UR5 limits from [`crate::kinematics`]); `servoj` is followed with no further lag, so
-//! a setpoint within the speed limits is reached in one cycle. A stop (hold, watchdog, protective
-//! stop, program end) sets the target to the current joints: the simulated arm stops at once, an
-//! idealisation of the real arm's braking ramp that the tests rely on.
+//! Programs. An uploaded script is compiled and run by the URScript interpreter
+//! ([`crate::urscript`]): each cycle every program thread runs until it waits, then the arm moves.
+//! A compile error refuses the script, a runtime error (an unknown function included) ends the
+//! program; both are logged and kept for the dashboard ([`Controller::program_error`]).
+//!
+//! Motion model. `servoj` is followed with no further lag: each cycle every joint moves toward
+//! the target by at most its speed limit times the period (UR5 limits from
+//! [`crate::kinematics`]), so a setpoint within the speed limits is reached in one cycle.
+//! `movej`/`movel` follow trapezoidal profiles, `speedj` ramps to its speeds. Stops decelerate,
+//! as a real controller brakes: `stopj(a)` slows every joint at `a` rad/s² (synchronously, so the
+//! arm stays on its path), `stopl(a)` at the joint rate that slows the tool at `a` m/s², and a
+//! program that ends, a watchdog trip, a protective or emergency stop brake at
+//! [`STOP_DECELERATION`].
 
 use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
 
 use cellflow_schemas::{MotionState, RobotStateMsg};
 
@@ -17,7 +26,7 @@ use crate::kinematics::{ArmModel, Joints};
 use crate::rtde::protocol::ControlVersion;
 use crate::rtde::recipe::Value;
 use crate::rtde::variables::{REGISTER_COUNT, Register, output_type};
-use crate::ur_sim::program::{CellflowServoParams, ProgramShape};
+use crate::urscript::{Compiled, Interpreter, Machine, MotionCommand, MotionId, ProgramEnd, WatchdogAction};
 
 /// `runtime_state` values.
 pub mod runtime_state {
@@ -43,45 +52,27 @@ pub mod robot_bits {
 /// How many text lines the controller keeps for clients and tests.
 const LOG_LINES: usize = 256;
 
-/// ur_rtde command ids its script handles every cycle (servoJ, servoL).
-const UR_RTDE_REALTIME: [i32; 2] = [11, 24];
+/// Joint deceleration (rad/s²) of a stop the program does not command: its end, a watchdog
+/// trip, a protective or an emergency stop.
+pub const STOP_DECELERATION: f64 = 10.0;
 
 #[derive(Clone, Debug)]
 enum Motion {
-    Hold,
+    /// At rest.
+    Rest,
     Servo(Joints),
-    /// Precomputed per-cycle joint targets of a moveL/moveJ.
-    Path {
-        targets: Vec<Joints>,
-        next: usize,
-    },
-}
-
-#[derive(Clone, Debug)]
-struct CellflowState {
-    params: CellflowServoParams,
-    last_seq: i32,
-    stale: u32,
-}
-
-#[derive(Clone, Debug)]
-struct UrRtdeState {
-    off: usize,
-    executing: bool,
-    /// A blocking move is running; "done" is signalled when it ends.
-    blocking: bool,
-}
-
-#[derive(Clone, Debug)]
-enum Program {
-    Cellflow(CellflowState),
-    UrRtde(UrRtdeState),
+    Speed { target: Joints, a: f64 },
+    /// Slowing every joint at `a` rad/s², in proportion, to rest.
+    Stop { a: f64 },
+    /// Per-cycle joint targets of a movej/movel.
+    Path { targets: Vec<Joints>, next: usize },
 }
 
 #[derive(Clone, Debug)]
 struct Watchdog {
     variable: String,
     min_hz: f64,
+    action: WatchdogAction,
     last_update: f64,
 }
 
@@ -95,17 +86,25 @@ pub struct Controller {
     q: Joints,
     qd: Joints,
     motion: Motion,
+    /// Id of the current motion; every command starts a new one.
+    motion_id: MotionId,
     in_int: [i32; REGISTER_COUNT],
     in_double: [f64; REGISTER_COUNT],
     out_int: [i32; REGISTER_COUNT],
     out_double: [f64; REGISTER_COUNT],
     other_inputs: HashMap<String, Value>,
+    out_bits: [bool; 128],
     protective_stop: bool,
     emergency_stop: bool,
-    program: Option<Program>,
-    /// Name of the program shape running (for the dashboard), or of the last one.
-    program_name: &'static str,
+    program: Option<Interpreter>,
+    /// Name of the program running, or of the last one.
+    program_name: String,
+    /// Why the last program ended with an error (compile or runtime), for the dashboard.
+    program_error: Option<String>,
     watchdog: Option<Watchdog>,
+    popup: Option<String>,
+    /// Input packages are dropped until this cycle (fault injection).
+    ignore_inputs_until: u64,
     log: VecDeque<String>,
     /// Lines logged since the start (the log keeps the last [`LOG_LINES`]).
     log_total: u64,
@@ -122,17 +121,22 @@ impl Controller {
             cycle: 0,
             q: start,
             qd: [0.0; 6],
-            motion: Motion::Hold,
+            motion: Motion::Rest,
+            motion_id: 0,
             in_int: [0; REGISTER_COUNT],
             in_double: [0.0; REGISTER_COUNT],
             out_int: [0; REGISTER_COUNT],
             out_double: [0.0; REGISTER_COUNT],
             other_inputs: HashMap::new(),
+            out_bits: [false; 128],
             protective_stop: false,
             emergency_stop: false,
             program: None,
-            program_name: "<none>",
+            program_name: "<none>".into(),
+            program_error: None,
             watchdog: None,
+            popup: None,
+            ignore_inputs_until: 0,
             log: VecDeque::new(),
             log_total: 0,
             pending_texts: Vec::new(),
@@ -156,11 +160,25 @@ impl Controller {
     pub fn is_program_running(&self) -> bool {
         self.program.is_some()
     }
-    pub fn program_name(&self) -> &'static str {
-        self.program_name
+    pub fn program_name(&self) -> &str {
+        &self.program_name
+    }
+    /// Why the last program was refused or stopped with an error.
+    pub fn program_error(&self) -> Option<&str> {
+        self.program_error.as_deref()
+    }
+    /// The running program (for tests: its globals).
+    pub fn program(&self) -> Option<&Interpreter> {
+        self.program.as_ref()
     }
     pub fn protective_stopped(&self) -> bool {
         self.protective_stop
+    }
+    pub fn popup_text(&self) -> Option<&str> {
+        self.popup.as_deref()
+    }
+    pub fn close_popup(&mut self) {
+        self.popup = None;
     }
     pub fn log_lines(&self) -> impl Iterator<Item = &str> {
         self.log.iter().map(String::as_str)
@@ -264,7 +282,11 @@ impl Controller {
                 Some(Register::InputDouble(n)) => Value::Double(self.in_double[n]),
                 Some(Register::OutputInt(n)) => Value::Int32(self.out_int[n]),
                 Some(Register::OutputDouble(n)) => Value::Double(self.out_double[n]),
-                Some(Register::InputBit(_) | Register::OutputBit(_)) => Value::Bool(false),
+                Some(Register::OutputBit(n)) => Value::Bool(self.out_bits.get(n).copied().unwrap_or(false)),
+                Some(Register::InputBit(_)) => match self.other_inputs.get(name) {
+                    Some(v) => *v,
+                    None => Value::Bool(false),
+                },
                 None => match self.other_inputs.get(name) {
                     Some(v) => *v,
                     // A known variable the simulator does not model: its zero value.
@@ -287,8 +309,12 @@ impl Controller {
         [v.x, v.y, v.z, w.x, w.y, w.z]
     }
 
-    /// Applies one input data package (already decoded against its recipe).
+    /// Applies one input data package (already decoded against its recipe), unless inputs are
+    /// being dropped ([`Controller::ignore_inputs`]).
     pub fn apply_inputs(&mut self, names: &[String], values: &[Value]) {
+        if self.cycle < self.ignore_inputs_until {
+            return;
+        }
         let now = self.time();
         for (name, value) in names.iter().zip(values) {
             match (Register::parse(name), value) {
@@ -306,56 +332,68 @@ impl Controller {
         }
     }
 
-    /// Starts `shape`, replacing any running program (as the script port does).
-    pub fn start_program(&mut self, shape: ProgramShape) {
+    /// Drops every input package for the next `cycles` cycles, as if the network lost them.
+    pub fn ignore_inputs(&mut self, cycles: u64) {
+        self.ignore_inputs_until = self.cycle + cycles;
+    }
+
+    /// Compiles and starts a script, replacing any running program (as the script port does).
+    pub fn start_script(&mut self, text: &str) {
+        let compiled = match Compiled::from_text(text) {
+            Ok(c) => c,
+            Err(e) => {
+                let first = text.lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("");
+                let error = format!("script `{first}` refused: {e}");
+                self.note(error.clone());
+                self.program_error = Some(error);
+                return;
+            }
+        };
         self.end_program(None);
         if self.protective_stop || self.emergency_stop {
-            self.note("program not started: the robot is in a safety stop".into());
+            self.note(format!("program {} not started: the robot is in a safety stop", compiled.name));
             return;
         }
         self.out_int = [0; REGISTER_COUNT];
-        let program = match shape {
-            ProgramShape::CellflowServo(params) => {
-                if let Some((variable, min_hz)) = &params.watchdog {
-                    self.watchdog =
-                        Some(Watchdog { variable: variable.clone(), min_hz: *min_hz, last_update: self.time() });
-                }
-                let b = params.register_base;
-                self.out_int[b + 1] = 1;
-                self.program_name = "cellflow_servo";
-                Program::Cellflow(CellflowState { last_seq: self.in_int[b], stale: 0, params })
-            }
-            ProgramShape::UrRtdeControl { register_offset } => {
-                self.out_int[register_offset] = 1; // signal_ready()
-                self.program_name = "rtde_control";
-                Program::UrRtde(UrRtdeState { off: register_offset, executing: false, blocking: false })
-            }
-        };
-        self.note(format!("program {} started", self.program_name));
-        self.program = Some(program);
+        self.program_name = compiled.name.clone();
+        self.program_error = None;
+        if !compiled.unknown_functions.is_empty() {
+            self.note(format!(
+                "program {} calls functions the simulator does not provide (a runtime error if reached): {}",
+                compiled.name,
+                compiled.unknown_functions.join(", ")
+            ));
+        }
+        self.note(format!("program {} started", compiled.name));
+        self.program = Some(Interpreter::new(Arc::new(compiled)));
     }
 
-    /// Stops the running program (if any) and holds the arm.
+    /// Stops the running program (if any); the arm brakes to rest.
     pub fn end_program(&mut self, reason: Option<&str>) {
         if self.program.take().is_some() {
             let line = match reason {
                 Some(r) => format!("program {} stopped: {r}", self.program_name),
-                None => format!("program {} stopped", self.program_name),
+                None => format!("program {} ended", self.program_name),
             };
             self.note(line);
         }
         self.watchdog = None;
-        self.hold();
+        self.brake(STOP_DECELERATION);
     }
 
-    fn hold(&mut self) {
-        self.motion = Motion::Hold;
+    fn brake(&mut self, a: f64) {
+        self.new_motion(if self.qd == [0.0; 6] { Motion::Rest } else { Motion::Stop { a } });
+    }
+
+    fn new_motion(&mut self, motion: Motion) -> MotionId {
+        self.motion = motion;
+        self.motion_id += 1;
+        self.motion_id
     }
 
     pub fn set_protective_stop(&mut self, on: bool) {
         self.protective_stop = on;
         if on {
-            self.qd = [0.0; 6];
             self.end_program(Some("protective stop"));
         }
     }
@@ -363,30 +401,58 @@ impl Controller {
     pub fn set_emergency_stop(&mut self, on: bool) {
         self.emergency_stop = on;
         if on {
-            self.qd = [0.0; 6];
             self.end_program(Some("emergency stop"));
         }
     }
 
-    /// One control cycle: watchdog, program step, motion.
+    /// An operator moves the arm by hand (freedrive): only with no program running and the arm
+    /// at rest, as on a real arm.
+    pub fn move_by_hand(&mut self, joints: Joints) -> Result<(), String> {
+        if self.program.is_some() {
+            return Err(format!("program {} is running", self.program_name));
+        }
+        if self.qd != [0.0; 6] {
+            return Err("the arm is moving".into());
+        }
+        if let Some((joint, value)) = self.model.limit_violation(&joints) {
+            return Err(format!("joint {joint} at {value} rad is outside its limits"));
+        }
+        self.q = joints;
+        self.note("arm moved by hand".into());
+        Ok(())
+    }
+
+    /// One control cycle: watchdog, program threads, motion.
     pub fn cycle(&mut self) {
         self.cycle += 1;
         if let Some(w) = &self.watchdog
+            && w.action != WatchdogAction::Ignore
             && self.time() - w.last_update > 1.0 / w.min_hz
         {
             let reason = format!("RTDE watchdog: {} not updated at {} Hz", w.variable, w.min_hz);
             self.end_program(Some(&reason));
         }
         if let Some(mut program) = self.program.take() {
-            match self.step_program(&mut program) {
-                Ok(true) => self.program = Some(program),
-                Ok(false) => {
-                    self.program = Some(program);
-                    self.end_program(None);
+            match program.run_cycle(self) {
+                None => {
+                    // A program may have been replaced from inside (never here) or ended by a
+                    // stop during its own cycle; keep it only if nothing ended it.
+                    if self.program.is_none() {
+                        self.program = Some(program);
+                    }
                 }
-                Err(reason) => {
+                Some(end) => {
+                    let reason = match end {
+                        ProgramEnd::Finished => None,
+                        ProgramEnd::Halted { line } => Some(format!("halt at line {line}")),
+                        ProgramEnd::Error { thread, error } => {
+                            let text = format!("runtime error in `{thread}`, {error}");
+                            self.program_error = Some(text.clone());
+                            Some(text)
+                        }
+                    };
                     self.program = Some(program);
-                    self.end_program(Some(&reason));
+                    self.end_program(reason.as_deref());
                 }
             }
         }
@@ -394,21 +460,52 @@ impl Controller {
     }
 
     fn integrate(&mut self) {
+        let dt = self.period;
+        let before = self.q;
+        let limit = |i: usize| self.model.max_joint_speed[i];
         let target = match &mut self.motion {
-            Motion::Hold => self.q,
-            Motion::Servo(t) => *t,
+            Motion::Rest => {
+                self.qd = [0.0; 6];
+                return;
+            }
+            Motion::Servo(t) => Some(*t),
             Motion::Path { targets, next } => {
-                let t = targets[(*next).min(targets.len() - 1)];
+                let t = targets[(*next).min(targets.len().saturating_sub(1))];
                 *next += 1;
-                t
+                Some(t)
+            }
+            Motion::Speed { target, a } => {
+                let (target, a) = (*target, *a);
+                for i in 0..6 {
+                    let v = self.qd[i] + (target[i] - self.qd[i]).clamp(-a * dt, a * dt);
+                    self.qd[i] = v.clamp(-limit(i), limit(i));
+                    self.q[i] += self.qd[i] * dt;
+                }
+                None
+            }
+            Motion::Stop { a } => {
+                let a = *a;
+                let fastest = self.qd.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+                if fastest <= a * dt {
+                    self.qd = [0.0; 6];
+                    self.motion = Motion::Rest;
+                } else {
+                    let scale = (fastest - a * dt) / fastest;
+                    for i in 0..6 {
+                        self.qd[i] *= scale;
+                        self.q[i] += self.qd[i] * dt;
+                    }
+                }
+                None
             }
         };
-        let before = self.q;
-        for (i, t) in target.iter().enumerate() {
-            let max_step = self.model.max_joint_speed[i] * self.period;
-            self.q[i] += (t - self.q[i]).clamp(-max_step, max_step);
+        if let Some(target) = target {
+            for (i, t) in target.iter().enumerate() {
+                let max_step = limit(i) * dt;
+                self.q[i] += (t - self.q[i]).clamp(-max_step, max_step);
+            }
+            self.qd = std::array::from_fn(|i| (self.q[i] - before[i]) / dt);
         }
-        self.qd = std::array::from_fn(|i| (self.q[i] - before[i]) / self.period);
     }
 
     /// Whether a path motion has delivered its last target and the arm is there.
@@ -421,7 +518,7 @@ impl Controller {
         }
     }
 
-    /// IK of a URScript pose, the solution nearest the current joints.
+    /// IK of a URScript pose, the solution nearest `near`.
     fn inverse_near(&self, pose: &[f64; 6], near: &Joints) -> Result<Joints, String> {
         let iso = isometry_from_ur_pose(pose).map_err(|e| format!("get_inverse_kin: {e}"))?;
         self.model
@@ -430,114 +527,6 @@ impl Controller {
             .filter_map(|s| self.model.nearest_equivalent(&s.joints, near))
             .min_by(|a, b| max_abs_diff(a, near).total_cmp(&max_abs_diff(b, near)))
             .ok_or_else(|| format!("get_inverse_kin: no solution for p{pose:?}"))
-    }
-
-    fn pose_registers(&self, base: usize) -> [f64; 6] {
-        std::array::from_fn(|i| self.in_double[base + i])
-    }
-
-    /// `Ok(true)`: keep running; `Ok(false)`: the program ended; `Err`: a runtime error.
-    fn step_program(&mut self, program: &mut Program) -> Result<bool, String> {
-        match program {
-            Program::Cellflow(s) => {
-                let b = s.params.register_base;
-                let (seq, mode) = (self.in_int[b], self.in_int[b + 1]);
-                if seq != s.last_seq {
-                    s.last_seq = seq;
-                    s.stale = 0;
-                } else {
-                    s.stale = s.stale.saturating_add(1);
-                }
-                self.out_int[b] = seq;
-                if mode == 1 && s.stale < s.params.max_stale_cycles {
-                    let q = self.inverse_near(&self.pose_registers(b), &self.q)?;
-                    self.out_int[b + 1] = 2;
-                    self.motion = Motion::Servo(q);
-                } else {
-                    self.out_int[b + 1] = if s.stale >= s.params.max_stale_cycles { 3 } else { 1 };
-                    self.hold();
-                }
-                Ok(true)
-            }
-            Program::UrRtde(s) => {
-                let off = s.off;
-                if s.blocking {
-                    if !self.path_done() {
-                        return Ok(true);
-                    }
-                    s.blocking = false;
-                    self.out_int[off] = 2; // signal_done_with_cmd()
-                }
-                let cmd = self.in_int[off];
-                if UR_RTDE_REALTIME.contains(&cmd) {
-                    self.ur_rtde_command(s, cmd)?;
-                    self.out_int[off] = 1; // signal_ready()
-                } else if cmd == 0 {
-                    s.executing = false;
-                    self.out_int[off] = 1;
-                } else if !s.executing {
-                    s.executing = true;
-                    if cmd == 255 {
-                        self.note("rtde_control: Received stop script!".into());
-                        return Ok(false);
-                    }
-                    self.ur_rtde_command(s, cmd)?;
-                    if !s.blocking {
-                        self.out_int[off] = 2;
-                    }
-                }
-                Ok(true)
-            }
-        }
-    }
-
-    /// One command of ur_rtde's control script, with its arguments from the registers.
-    fn ur_rtde_command(&mut self, s: &mut UrRtdeState, cmd: i32) -> Result<(), String> {
-        let off = s.off;
-        let d = |i: usize| self.in_double[off + i];
-        let is_async = self.in_int[off + 1] == 1;
-        match cmd {
-            // moveJ (1), moveJ_IK (2), moveL (3), moveL_FK (4): target, velocity [6], acceleration [7].
-            1..=4 => {
-                let args = self.pose_registers(off);
-                let (v, a) = (d(6), d(7));
-                if !(v > 0.0 && a > 0.0 && v.is_finite() && a.is_finite()) {
-                    return Err(format!("move command {cmd}: velocity {v} and acceleration {a} must be positive"));
-                }
-                let targets = match cmd {
-                    1 => self.joint_path(&args, v, a),
-                    2 => {
-                        let q = self.inverse_near(&args, &self.q)?;
-                        self.joint_path(&q, v, a)
-                    }
-                    3 => self.linear_path(&args, v, a)?,
-                    _ => {
-                        let pose = ur_pose_from_isometry(&self.model.forward(&args));
-                        self.linear_path(&pose, v, a)?
-                    }
-                };
-                self.motion = Motion::Path { targets, next: 0 };
-                s.blocking = !is_async;
-            }
-            11 => self.motion = Motion::Servo(self.pose_registers(off)),
-            24 => {
-                let q = self.inverse_near(&self.pose_registers(off), &self.q)?;
-                self.motion = Motion::Servo(q);
-            }
-            // speedStop (15), servoStop (16), stopL (33), stopJ (34).
-            15 | 16 | 33 | 34 => self.hold(),
-            35 => {
-                let min_hz = d(0);
-                if !(min_hz > 0.0 && min_hz.is_finite()) {
-                    return Err(format!("rtde_set_watchdog: frequency {min_hz}"));
-                }
-                let variable = format!("input_int_register_{off}");
-                self.note(format!("rtde_set_watchdog({variable}, {min_hz}, stop)"));
-                self.watchdog = Some(Watchdog { variable, min_hz, last_update: self.time() });
-            }
-            other => return Err(format!("ur_rtde command {other} is not emulated by ur-sim")),
-        }
-        Ok(())
     }
 
     /// Per-cycle samples of a trapezoidal profile over `distance` at speed `v`, acceleration `a`:
@@ -593,6 +582,126 @@ impl Controller {
         }
         Ok(out)
     }
+
+    fn register(n: i64) -> Result<usize, String> {
+        usize::try_from(n)
+            .ok()
+            .filter(|&i| i < REGISTER_COUNT)
+            .ok_or_else(|| format!("register {n} is not in 0..{}", REGISTER_COUNT - 1))
+    }
+
+    fn bit_register(n: i64) -> Result<usize, String> {
+        usize::try_from(n).ok().filter(|&i| i < 128).ok_or_else(|| format!("boolean register {n} is not in 0..127"))
+    }
+}
+
+impl Machine for Controller {
+    fn period(&self) -> f64 {
+        self.period
+    }
+    fn actual_joints(&self) -> Joints {
+        self.q
+    }
+    fn actual_joint_speeds(&self) -> Joints {
+        self.qd
+    }
+    fn actual_tcp_pose(&self) -> [f64; 6] {
+        self.tcp_pose()
+    }
+    fn actual_tcp_speed(&self) -> [f64; 6] {
+        self.tcp_speed()
+    }
+    fn forward_kin(&self, q: &Joints) -> [f64; 6] {
+        ur_pose_from_isometry(&self.model.forward(q))
+    }
+    fn inverse_kin(&self, pose: &[f64; 6], near: &Joints) -> Result<Joints, String> {
+        self.inverse_near(pose, near)
+    }
+    fn read_input_integer_register(&self, n: i64) -> Result<i32, String> {
+        Ok(self.in_int[Controller::register(n)?])
+    }
+    fn read_input_float_register(&self, n: i64) -> Result<f64, String> {
+        Ok(self.in_double[Controller::register(n)?])
+    }
+    fn read_input_boolean_register(&self, n: i64) -> Result<bool, String> {
+        let i = Controller::bit_register(n)?;
+        Ok(matches!(self.other_inputs.get(&format!("input_bit_register_{i}")), Some(Value::Bool(true))))
+    }
+    fn write_output_integer_register(&mut self, n: i64, value: i32) -> Result<(), String> {
+        self.out_int[Controller::register(n)?] = value;
+        Ok(())
+    }
+    fn write_output_float_register(&mut self, n: i64, value: f64) -> Result<(), String> {
+        self.out_double[Controller::register(n)?] = value;
+        Ok(())
+    }
+    fn write_output_boolean_register(&mut self, n: i64, value: bool) -> Result<(), String> {
+        self.out_bits[Controller::bit_register(n)?] = value;
+        Ok(())
+    }
+    fn command_motion(&mut self, command: MotionCommand) -> Result<MotionId, String> {
+        let limits_ok = |q: &Joints| self.model.limit_violation(q);
+        let motion = match command {
+            MotionCommand::ServoJ { q, .. } => {
+                if let Some((joint, value)) = limits_ok(&q) {
+                    return Err(format!("servoj: joint {joint} at {value} rad is outside its limits"));
+                }
+                Motion::Servo(q)
+            }
+            MotionCommand::SpeedJ { qd, a } => Motion::Speed { target: qd, a },
+            MotionCommand::StopJ { a } => Motion::Stop { a },
+            MotionCommand::StopL { a } => {
+                // The joint deceleration that brings the tool to rest at `a` m/s².
+                let tool = self.tcp_speed();
+                let v = (tool[0] * tool[0] + tool[1] * tool[1] + tool[2] * tool[2]).sqrt();
+                let fastest = self.qd.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+                let joint_a = if v > 1e-9 { fastest * a / v } else { a };
+                Motion::Stop { a: joint_a.max(1e-6) }
+            }
+            MotionCommand::MoveJ { q, a, v } => {
+                if let Some((joint, value)) = limits_ok(&q) {
+                    return Err(format!("movej: joint {joint} at {value} rad is outside its limits"));
+                }
+                Motion::Path { targets: self.joint_path(&q, v, a), next: 0 }
+            }
+            MotionCommand::MoveL { pose, a, v } => Motion::Path { targets: self.linear_path(&pose, v, a)?, next: 0 },
+        };
+        let motion = match motion {
+            Motion::Stop { .. } if self.qd == [0.0; 6] => Motion::Rest,
+            other => other,
+        };
+        Ok(self.new_motion(motion))
+    }
+    fn motion_active(&self, id: MotionId) -> bool {
+        if id != self.motion_id {
+            return false;
+        }
+        match &self.motion {
+            Motion::Rest => false,
+            Motion::Stop { .. } => true,
+            Motion::Path { .. } => !self.path_done(),
+            Motion::Servo(_) | Motion::Speed { .. } => true,
+        }
+    }
+    fn set_watchdog(&mut self, variable: &str, min_frequency: f64, action: WatchdogAction) -> Result<(), String> {
+        match Register::parse(variable) {
+            Some(Register::InputInt(_) | Register::InputDouble(_) | Register::InputBit(_)) => {}
+            _ => return Err(format!("rtde_set_watchdog: `{variable}` is not an input register")),
+        }
+        self.note(format!("rtde_set_watchdog({variable}, {min_frequency}, {action:?})"));
+        self.watchdog = Some(Watchdog { variable: variable.to_string(), min_hz: min_frequency, action, last_update: self.time() });
+        Ok(())
+    }
+    fn log(&mut self, text: String) {
+        self.note(text);
+    }
+    fn popup(&mut self, text: String, title: String, _blocking: bool) {
+        self.note(format!("popup {title}: {text}"));
+        self.popup = Some(text);
+    }
+    fn popup_open(&self) -> bool {
+        self.popup.is_some()
+    }
 }
 
 fn max_abs_diff(a: &Joints, b: &Joints) -> f64 {
@@ -603,7 +712,7 @@ fn max_abs_diff(a: &Joints, b: &Joints) -> f64 {
 mod tests {
     use super::*;
     use crate::kinematics::UR5;
-    use crate::ur_rtde_sink::control_program::{ProgramParams, control_program};
+    use crate::ur_rtde_sink::control_program::{ProgramParams, control_program, program_state};
 
     const HOME: Joints = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0];
 
@@ -613,6 +722,19 @@ mod tests {
 
     fn names(list: &[&str]) -> Vec<String> {
         list.iter().map(|s| s.to_string()).collect()
+    }
+
+    fn sink_registers() -> Vec<String> {
+        let p = ProgramParams::normal_priority(500.0);
+        let mut regs = vec![p.sequence_register(), p.mode_register()];
+        regs.extend(p.joint_registers());
+        regs
+    }
+
+    fn setpoint(c: &mut Controller, seq: i32, q: &Joints) {
+        let mut values = vec![Value::Int32(seq), Value::Int32(1)];
+        values.extend(q.iter().map(|v| Value::Double(*v)));
+        c.apply_inputs(&sink_registers(), &values);
     }
 
     #[test]
@@ -636,41 +758,48 @@ mod tests {
     }
 
     #[test]
-    fn cellflow_program_servos_and_holds_when_stale() {
+    fn the_sinks_program_servos_the_joints_and_holds_when_stale() {
         let mut c = controller();
-        c.start_program(ProgramShape::recognise(&control_program(&ProgramParams::for_rate(500.0))).unwrap());
-        let mut pose = c.tcp_pose();
-        let regs = names(&[
-            "input_int_register_24",
-            "input_int_register_25",
-            "input_double_register_24",
-            "input_double_register_25",
-            "input_double_register_26",
-            "input_double_register_27",
-            "input_double_register_28",
-            "input_double_register_29",
-        ]);
+        let params = ProgramParams::realtime_priority(500.0);
+        c.start_script(&control_program(&params));
+        assert!(c.is_program_running(), "{:?}", c.log_lines().collect::<Vec<_>>());
+        let mut q = HOME;
         for seq in 1..=10 {
-            pose[0] += 0.0005;
-            let mut values = vec![Value::Int32(seq), Value::Int32(1)];
-            values.extend(pose.iter().map(|v| Value::Double(*v)));
-            c.apply_inputs(&regs, &values);
+            q[0] += 0.001;
+            setpoint(&mut c, seq, &q);
             c.cycle();
-            assert_eq!(c.output_int_register(25), 2);
+            assert_eq!(c.output_int_register(25), program_state::SERVOING);
         }
-        assert!((c.tcp_pose()[0] - pose[0]).abs() < 1e-9);
-        // No new sequence number: one cycle still servos to the same target, then it holds.
+        assert_eq!(c.joints(), q);
+        // No new sequence number: one more cycle servos to the same joints, then it holds.
         c.cycle();
         c.cycle();
-        assert_eq!(c.output_int_register(25), 3);
+        assert_eq!(c.output_int_register(25), program_state::HOLDING);
         assert_eq!(c.joint_speeds(), [0.0; 6]);
         assert!(c.is_program_running());
     }
 
     #[test]
+    fn a_setpoint_that_jumps_stops_the_arm_and_ends_the_program() {
+        let mut c = controller();
+        c.start_script(&control_program(&ProgramParams::normal_priority(500.0)));
+        let mut q = HOME;
+        q[2] += 0.2;
+        setpoint(&mut c, 1, &q);
+        // The check, then `stopj` (at rest: one cycle), then `halt`.
+        c.cycle();
+        c.cycle();
+        assert!(!c.is_program_running());
+        assert_eq!(c.joints(), HOME, "the arm never moved");
+        assert_eq!(c.output_int_register(25), program_state::REFUSED);
+        assert!(c.log_lines().any(|l| l == "cellflow_servo: setpoint jumps on joint 2"), "{:?}", c.log_lines().collect::<Vec<_>>());
+        assert!(c.log_lines().any(|l| l.contains("stopped: halt at line")));
+    }
+
+    #[test]
     fn watchdog_stops_the_program() {
         let mut c = controller();
-        c.start_program(ProgramShape::recognise(&control_program(&ProgramParams::for_rate(500.0))).unwrap());
+        c.start_script(&control_program(&ProgramParams::normal_priority(500.0)));
         // 10 Hz: 100 ms = 50 cycles of grace, then the program stops.
         for _ in 0..49 {
             c.cycle();
@@ -684,22 +813,29 @@ mod tests {
     }
 
     #[test]
-    fn ur_rtde_movel_signals_done_after_the_motion() {
+    fn a_script_error_is_logged_and_kept_for_the_dashboard() {
         let mut c = controller();
-        c.start_program(ProgramShape::UrRtdeControl { register_offset: 0 });
-        assert_eq!(c.output_int_register(0), 1);
+        c.start_script("def broken():\n  x = (1\nend\n");
+        assert!(!c.is_program_running());
+        assert!(c.program_error().is_some_and(|e| e.contains("refused: line 3")), "{:?}", c.program_error());
+        c.start_script("def p():\n  sync()\n  frobnicate(1)\nend\n");
+        assert!(c.is_program_running());
+        assert!(c.log_lines().any(|l| l.contains("does not provide") && l.contains("frobnicate")));
+        c.cycle();
+        c.cycle();
+        assert!(!c.is_program_running());
+        let error = c.program_error().unwrap();
+        assert_eq!(error, "runtime error in `p`, line 3: unknown function `frobnicate`");
+        assert!(c.log_lines().any(|l| l == format!("program p stopped: {error}")));
+    }
+
+    #[test]
+    fn movel_reaches_its_target_and_stopj_brakes() {
+        let mut c = controller();
         let mut target = c.tcp_pose();
         target[2] += 0.05;
-        let mut regs = vec!["input_int_register_0".to_string()];
-        let mut values = vec![Value::Int32(3)];
-        for i in 0..8 {
-            regs.push(format!("input_double_register_{i}"));
-        }
-        values.extend(target.iter().map(|v| Value::Double(*v)));
-        values.extend([Value::Double(0.25), Value::Double(1.2)]);
-        regs.push("input_int_register_1".into());
-        values.push(Value::Int32(0));
-        c.apply_inputs(&regs, &values);
+        let p = |v: &[f64; 6]| format!("p[{}]", v.map(|x| x.to_string()).join(", "));
+        c.start_script(&format!("def m():\n  movel({}, a=1.2, v=0.25)\n  write_output_integer_register(0, 2)\nend\n", p(&target)));
         let mut cycles = 0;
         while c.output_int_register(0) != 2 {
             c.cycle();
@@ -709,19 +845,56 @@ mod tests {
         // 5 cm at 0.25 m/s with 1.2 m/s² ramps: about 0.41 s.
         assert!((180..240).contains(&cycles), "{cycles} cycles");
         assert!((c.tcp_pose()[2] - target[2]).abs() < 1e-6);
-        c.apply_inputs(&regs[..1], &[Value::Int32(0)]);
-        c.cycle();
-        assert_eq!(c.output_int_register(0), 1);
+        // speedj, then stopj at 2 rad/s²: from 0.2 rad/s that is 100 ms, 50 cycles.
+        c.start_script("def s():\n  speedj([0.2, 0, 0, 0, 0, 0], a=5, t=0.1)\n  stopj(2)\n  write_output_integer_register(0, 3)\nend\n");
+        let mut braking = 0;
+        while c.output_int_register(0) != 3 {
+            c.cycle();
+            if c.joint_speeds()[0] > 0.0 && c.joint_speeds()[0] < 0.2 - 1e-9 {
+                braking += 1;
+            }
+            assert!(c.cycle < 10_000);
+        }
+        assert!((55..=70).contains(&braking), "{braking} cycles of ramps");
+        assert_eq!(c.joint_speeds(), [0.0; 6]);
     }
 
     #[test]
-    fn protective_stop_halts_and_ends_the_program() {
+    fn a_protective_stop_ends_the_program_and_brakes() {
         let mut c = controller();
-        c.start_program(ProgramShape::UrRtdeControl { register_offset: 0 });
+        c.start_script("def s():\n  speedj([0.5, 0, 0, 0, 0, 0], a=100)\n  while True:\n    sync()\n  end\nend\n");
+        for _ in 0..10 {
+            c.cycle();
+        }
+        assert!((c.joint_speeds()[0] - 0.5).abs() < 1e-12);
         c.set_protective_stop(true);
         assert!(!c.is_program_running());
         assert_ne!(c.safety_status_bits() & safety_bits::PROTECTIVE_STOPPED, 0);
-        c.start_program(ProgramShape::UrRtdeControl { register_offset: 0 });
+        // 0.5 rad/s at 10 rad/s²: 25 cycles.
+        let mut cycles = 0;
+        while c.joint_speeds() != [0.0; 6] {
+            c.cycle();
+            cycles += 1;
+        }
+        assert!((24..=26).contains(&cycles), "{cycles}");
+        c.start_script("def s():\n  sync()\nend\n");
         assert!(!c.is_program_running(), "no program starts in a safety stop");
+        assert!(c.move_by_hand(HOME).is_ok());
+        assert_eq!(c.joints(), HOME);
+    }
+
+    #[test]
+    fn inputs_can_be_dropped_and_the_hand_moves_only_a_resting_arm_without_a_program() {
+        let mut c = controller();
+        c.ignore_inputs(5);
+        c.apply_inputs(&names(&["input_int_register_24"]), &[Value::Int32(7)]);
+        assert_eq!(c.output("input_int_register_24"), Some(Value::Int32(0)));
+        for _ in 0..5 {
+            c.cycle();
+        }
+        c.apply_inputs(&names(&["input_int_register_24"]), &[Value::Int32(7)]);
+        assert_eq!(c.output("input_int_register_24"), Some(Value::Int32(7)));
+        c.start_script("def s():\n  while True:\n    sync()\n  end\nend\n");
+        assert!(c.move_by_hand(HOME).unwrap_err().contains("is running"));
     }
 }

@@ -42,7 +42,13 @@ pub fn answer(command: &str, c: &mut Controller, serial_number: &str) -> (String
             "Protective stop releasing".into()
         }
         "close safety popup" => "closing safety popup".into(),
-        "close popup" => "closing popup".into(),
+        "close popup" => {
+            c.close_popup();
+            "closing popup".into()
+        }
+        // Not a command of UR's server: the simulator's runtime errors, which a real controller
+        // shows on the pendant.
+        "get program error" => c.program_error().map_or_else(|| "none".to_string(), str::to_string),
         "power on" => "Powering on".into(),
         "power off" => "Powering off".into(),
         "brake release" => "Brake releasing".into(),
@@ -65,6 +71,11 @@ mod tests {
         assert_eq!(answer("PolyscopeVersion", &mut c, "1").0, "URSoftware 5.11.1.108318 (ur-sim)");
         assert_eq!(answer("running", &mut c, "1").0, "Program running: false");
         assert_eq!(answer("frobnicate", &mut c, "1").0, "could not understand: 'frobnicate'");
+        assert_eq!(answer("get program error", &mut c, "1").0, "none");
+        c.start_script("def p():\n  nope()\nend\n");
+        c.cycle();
+        assert_eq!(answer("get program error", &mut c, "1").0, "runtime error in `p`, line 2: unknown function `nope`");
+        assert_eq!(answer("programState", &mut c, "1").0, "STOPPED p");
         assert_eq!(answer("quit", &mut c, "1"), ("Disconnected".to_string(), true));
     }
 }

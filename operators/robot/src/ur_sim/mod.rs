@@ -3,8 +3,8 @@
 //! the `robot/ur-rtde` sink drive it as they would a real arm.
 //!
 //! - [`controller`]: the state and one control cycle (UR5 kinematics, joint speed limits,
-//!   registers, safety bits, program emulation, RTDE watchdog);
-//! - [`program`]: recognition of uploaded scripts (never executed; see there);
+//!   registers, safety bits, the uploaded program run by the URScript interpreter
+//!   [`crate::urscript`], RTDE watchdog, braking);
 //! - [`rtde_server`], [`dashboard`], [`script_server`]: the three TCP services.
 //!
 //! A key design decision: the control cycle is driven from outside the controller. With
@@ -14,7 +14,6 @@
 
 pub mod controller;
 pub mod dashboard;
-pub mod program;
 pub mod rtde_server;
 pub mod script_server;
 
@@ -101,6 +100,11 @@ pub enum Fault {
     DropConnections,
     /// No output data packages for this many cycles (the controller keeps running).
     StallData {
+        cycles: u64,
+    },
+    /// Input data packages are dropped for this many cycles (the client's setpoints never
+    /// arrive: the program's stale hold and the RTDE watchdog see silence).
+    DropInputs {
         cycles: u64,
     },
 }
@@ -241,6 +245,7 @@ impl UrSim {
                 let now = lock(&self.shared.controller).cycle;
                 self.shared.stall_until.store(now + cycles, Ordering::Release);
             }
+            Fault::DropInputs { cycles } => lock(&self.shared.controller).ignore_inputs(cycles),
         }
         self.shared.changed.notify_all();
     }
@@ -254,6 +259,14 @@ impl UrSim {
     /// Reads the controller state.
     pub fn with_controller<R>(&self, f: impl FnOnce(&Controller) -> R) -> R {
         f(&lock(&self.shared.controller))
+    }
+
+    /// An operator moves the arm by hand (freedrive), only with no program running and the arm
+    /// at rest.
+    pub fn move_by_hand(&self, joints: Joints) -> Result<(), String> {
+        let result = lock(&self.shared.controller).move_by_hand(joints);
+        self.shared.changed.notify_all();
+        result
     }
 
     /// Waits until `condition` holds (checked after every cycle, input and program change), at
@@ -292,6 +305,11 @@ impl UrSim {
     /// Open RTDE connections.
     pub fn connection_count(&self) -> usize {
         lock(&self.shared.sessions).iter().filter(|s| !s.closed.load(Ordering::Acquire)).count()
+    }
+
+    /// RTDE connections accepted since the start.
+    pub fn connections_accepted(&self) -> u64 {
+        self.shared.next_session.load(Ordering::Acquire) - 1
     }
 }
 

@@ -302,10 +302,10 @@ mod tests {
     #[test]
     fn lines_newlines_and_glue_are_recorded() {
         let l = tokens("a\n  p[1]\np [").unwrap();
-        assert_eq!((l[0].line, l[1].line, l[4].line), (1, 2, 3));
+        assert_eq!((l[0].line, l[1].line, l[5].line), (1, 2, 3));
         assert!(l[1].after_newline && !l[2].after_newline);
         assert!(l[2].glued, "`[` touches `p`");
-        assert!(!l[5].glued, "`p [` has a space");
+        assert!(!l[6].glued, "`p [` has a space");
     }
 
     #[test]

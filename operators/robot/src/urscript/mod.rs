@@ -5,6 +5,7 @@
 //! - [`parser`]: tokens into functions, threads and statements;
 //! - [`compile`]: statements into instructions for one stack machine, with every variable
 //!   resolved to a local slot or a global;
+//! - [`value`]: values and their operators;
 //! - [`interpreter`]: threads of that machine, advanced one control cycle at a time against a
 //!   [`Machine`] (the simulated controller), and the built-in functions.
 //!
@@ -27,6 +28,7 @@ pub mod compile;
 pub mod interpreter;
 pub mod lexer;
 pub mod parser;
+pub mod value;
 
 pub use compile::Compiled;
 pub use interpreter::{Interpreter, MotionId, ProgramEnd};

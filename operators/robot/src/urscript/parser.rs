@@ -13,7 +13,7 @@ use super::ScriptError;
 use super::lexer::{Keyword, Lexeme, Token};
 
 /// Deepest nesting of blocks and expressions accepted.
-pub const MAX_DEPTH: usize = 200;
+pub const MAX_DEPTH: usize = 64;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BinOp {
@@ -591,9 +591,9 @@ mod tests {
         assert!(program("x = 1\n").unwrap_err().message.contains("def name()"));
         assert!(program("def m():\nend\ndef n():\nend\n").unwrap_err().message.contains("after the end"));
         assert!(program("def m():\n  def f():\n  end\n  def f():\n  end\nend\n").unwrap_err().message.contains("twice"));
-        let deep = format!("def m():\n  x = {}1{}\nend\n", "(".repeat(300), ")".repeat(300));
+        let deep = format!("def m():\n  x = {}1{}\nend\n", "(".repeat(100), ")".repeat(100));
         assert!(program(&deep).unwrap_err().message.contains("nested more than"));
-        let long = format!("def m():\n  x = 1{}\nend\n", " + 1".repeat(300));
+        let long = format!("def m():\n  x = 1{}\nend\n", " + 1".repeat(100));
         assert!(program(&long).unwrap_err().message.contains("nested more than"));
     }
 }
