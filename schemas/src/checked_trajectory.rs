@@ -138,7 +138,10 @@ impl CheckedTrajectoryMsg {
         }
         all_finite(&l.max_joint_speed, "limits.max_joint_speed")?;
         if let Some(j) = l.max_joint_speed.iter().position(|v| *v <= 0.0) {
-            return Err(invalid("limits.max_joint_speed", format!("joint {j}: {} rad/s is not positive", l.max_joint_speed[j])));
+            return Err(invalid(
+                "limits.max_joint_speed",
+                format!("joint {j}: {} rad/s is not positive", l.max_joint_speed[j]),
+            ));
         }
         all_finite(&l.workspace, "limits.workspace")?;
         if let Some(m) = l.collision_margin {
@@ -160,14 +163,20 @@ impl CheckedTrajectoryMsg {
         for (i, w) in self.path.windows(2).enumerate() {
             let dt = w[1].time - w[0].time;
             if !(dt > 0.0) {
-                return Err(invalid(&format!("path[{}].time", i + 1), format!("{} s is not after {} s", w[1].time, w[0].time)));
+                return Err(invalid(
+                    &format!("path[{}].time", i + 1),
+                    format!("{} s is not after {} s", w[1].time, w[0].time),
+                ));
             }
             for j in 0..6 {
                 let speed = (w[1].joints[j] - w[0].joints[j]).abs() / dt;
                 if speed > l.max_joint_speed[j] * (1.0 + SPEED_SLACK) {
                     return Err(invalid(
                         &format!("path[{}].joints", i + 1),
-                        format!("joint {j} would turn at {speed:.4} rad/s, over its limit {:.4} rad/s", l.max_joint_speed[j]),
+                        format!(
+                            "joint {j} would turn at {speed:.4} rad/s, over its limit {:.4} rad/s",
+                            l.max_joint_speed[j]
+                        ),
                     ));
                 }
             }
@@ -228,7 +237,12 @@ mod tests {
             frame_id: "base".into(),
             source_frame_id: "world".into(),
             base_from_source: [0.0; 6],
-            start: CheckedStart { joints: start, tolerance: 0.01, source: StartSource::Measured, controller_time: Some(3.5) },
+            start: CheckedStart {
+                joints: start,
+                tolerance: 0.01,
+                source: StartSource::Measured,
+                controller_time: Some(3.5),
+            },
             limits: CheckedLimits {
                 max_tcp_speed: 1.0,
                 max_tcp_acceleration: 2.5,

@@ -35,7 +35,12 @@ fn checked_trajectory() -> CheckedTrajectoryMsg {
         frame_id: "base".into(),
         source_frame_id: "world".into(),
         base_from_source: [0.0, 0.0, 0.1, 0.0, 0.0, 0.0],
-        start: CheckedStart { joints: start, tolerance: 0.01, source: StartSource::Measured, controller_time: Some(1.5) },
+        start: CheckedStart {
+            joints: start,
+            tolerance: 0.01,
+            source: StartSource::Measured,
+            controller_time: Some(1.5),
+        },
         limits: CheckedLimits {
             max_tcp_speed: 1.0,
             max_tcp_acceleration: 2.5,

@@ -2,7 +2,7 @@
 
 Usage: python drive_sim.py HOST
 Exits 0 and prints "ur_rtde client: all checks passed" when RTDEReceiveInterface and
-RTDEControlInterface (moveL, servoL, servoStop, stopScript) behave as on a real controller.
+RTDEControlInterface (moveJ, moveL, servoL, servoStop, stopScript) behave as on a real controller.
 The ports are UR's fixed ones (30004 RTDE, 29999 dashboard, 30003 script): ur_rtde's Python
 constructors do not take others for all three.
 """
@@ -32,6 +32,16 @@ def main():
     control = rtde_control.RTDEControlInterface(host)
     check(control.isConnected(), "RTDEControlInterface connected and uploaded its script")
     check(control.isProgramRunning(), "control script running")
+
+    start_q = receive.getActualQ()
+    q_target = list(start_q)
+    q_target[0] += 0.1
+    q_target[5] -= 0.2
+    check(control.moveJ(q_target, 1.05, 1.4), "moveJ returned success")
+    q = receive.getActualQ()
+    err = max(abs(a - b) for a, b in zip(q, q_target))
+    check(err < 1e-3, f"moveJ reached the target joints (error {err:.2e} rad)")
+    check(control.moveJ(start_q, 1.05, 1.4), "moveJ back to the start joints")
 
     target = list(start_pose)
     target[2] += 0.05

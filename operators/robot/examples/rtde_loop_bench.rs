@@ -19,7 +19,9 @@ use cellflow_robot::kinematics::rotation_vector::isometry_from_ur_pose;
 use cellflow_robot::safety::{SafetyGate, SafetyLimits};
 use cellflow_robot::ur_rtde_sink::control_loop::{ControlLoop, SinkConfig};
 use cellflow_robot::ur_sim::{SimClock, SimConfig, UrSim};
-use cellflow_schemas::{CheckedStart, CheckedTrajectory, MotionState, RobotStateMsg, StartSource, Trajectory, Waypoint};
+use cellflow_schemas::{
+    CheckedStart, CheckedTrajectory, MotionState, RobotStateMsg, StartSource, Trajectory, Waypoint,
+};
 use nalgebra::{Point3, Vector3};
 
 fn main() {
@@ -79,10 +81,11 @@ fn main() {
         sent += 1;
         let left = Duration::from_secs_f64((seconds - started.elapsed().as_secs_f64()).max(0.0) + 5.0);
         // Done, or dropped by a stop rule or the start check (counted, then the next one).
-        control.wait_until(Duration::from_millis(200), |s| !matches!(s.motion, MotionState::Idle | MotionState::Stopped { .. }));
-        control.wait_until(left, |s| {
-            s.trajectories_completed > before || matches!(s.motion, MotionState::Stopped { .. })
+        control.wait_until(Duration::from_millis(200), |s| {
+            !matches!(s.motion, MotionState::Idle | MotionState::Stopped { .. })
         });
+        control
+            .wait_until(left, |s| s.trajectories_completed > before || matches!(s.motion, MotionState::Stopped { .. }));
         match control.state().motion {
             MotionState::Stopped { reason } if reason.contains("refused") => refused += 1,
             MotionState::Stopped { .. } => abandoned += 1,

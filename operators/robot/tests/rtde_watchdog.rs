@@ -53,7 +53,12 @@ impl Rig {
         script.write_all(edit(control_program(&params)).as_bytes()).unwrap();
         drop(script);
         assert!(sim.wait_until(WAIT, |c| c.is_program_running()), "the program did not start");
-        Rig { sim, client, inputs, params, seq: 0, sent: 0 }
+        let mut rig = Rig { sim, client, inputs, params, seq: 0, sent: 0 };
+        // The program's first cycle (it reads the sequence register it starts from) comes
+        // before the first setpoint, as with the sink, which waits for the program to run.
+        let (_, _, runtime, state) = rig.cycle();
+        assert_eq!((runtime, state), (2, program_state::IDLE));
+        rig
     }
 
     /// Sends one joint setpoint and waits until the simulator has applied it (not yet stepped).
@@ -170,11 +175,11 @@ fn a_short_gap_in_the_setpoints_does_not_hold_the_arm() {
         assert_eq!((now, qd), (q, [0.0; 6]), "the arm stands at the last setpoint during the gap");
     }
     servo_line(&mut rig, &mut q, 5);
-    // A longer silence than the limit does hold it.
+    // A silence as long as the limit does hold it: the limit's cycle is the first without servo.
     let limit = rig.params.max_stale_cycles as usize;
-    let states: Vec<i32> = (0..limit + 1).map(|_| rig.cycle().3).collect();
-    assert_eq!(states[limit - 1], program_state::SERVOING, "{states:?}");
-    assert_eq!(states[limit], program_state::HOLDING, "{states:?}");
+    let states: Vec<i32> = (0..limit).map(|_| rig.cycle().3).collect();
+    assert_eq!(states[limit - 2], program_state::SERVOING, "{states:?}");
+    assert_eq!(states[limit - 1], program_state::HOLDING, "{states:?}");
 }
 
 #[test]

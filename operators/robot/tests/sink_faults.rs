@@ -67,11 +67,7 @@ fn a_dropped_connection_reconnects_and_does_not_resume_without_a_new_command() {
     control.execute(checked_line(&start, Vector3::new(1.0, 0.0, 0.0), 0.15, 0.1));
     assert!(control.wait_until(WAIT, |s| distance(&s.tcp_pose, &start.tcp_pose) > 0.01), "{:?}", control.state());
     sim.inject(Fault::DropConnections);
-    assert!(
-        control.wait_until(WAIT, |s| s.reconnects >= 1 && s.connected),
-        "no reconnection: {:?}",
-        control.state()
-    );
+    assert!(control.wait_until(WAIT, |s| s.reconnects >= 1 && s.connected), "no reconnection: {:?}", control.state());
     assert!(
         matches!(&control.state().motion, MotionState::Stopped { reason } if reason.contains("connection lost")),
         "{:?}",
@@ -139,6 +135,9 @@ fn a_second_trajectory_while_one_runs_is_refused_and_the_first_goes_on() {
     control.execute(second);
     assert!(control.wait_until(WAIT, |s| s.trajectories_completed == 1), "{:?}", control.state());
     let fault = control.state().last_fault.unwrap_or_default();
-    assert!(fault.starts_with(&format!("trajectory {second_id} refused:")) && fault.contains("still running"), "{fault}");
+    assert!(
+        fault.starts_with(&format!("trajectory {second_id} refused:")) && fault.contains("still running"),
+        "{fault}"
+    );
     assert!(sim.wait_until(WAIT, |c| at(&c.tcp_pose(), &target)));
 }

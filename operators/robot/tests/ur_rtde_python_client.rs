@@ -1,7 +1,8 @@
 //! SDU's ur_rtde Python client (PyPI `ur-rtde` 1.6.5, pinned in
 //! `tools/ur_rtde_client_test/requirements.txt`) against `robot/ur-sim`: `RTDEReceiveInterface`
-//! with its default variable set, `RTDEControlInterface` uploading its own control script,
-//! `moveL`, `servoL`, `servoStop` and `stopScript` (see `tools/ur_rtde_client_test/drive_sim.py`).
+//! with its default variable set, `RTDEControlInterface` uploading its own control script, which
+//! the simulator's URScript interpreter runs as uploaded, `moveJ`, `moveL`, `servoL`, `servoStop`
+//! and `stopScript` (see `tools/ur_rtde_client_test/drive_sim.py`).
 //!
 //! The client's constructors take no ports, so the simulator listens on UR's fixed ports
 //! (30004, 29999, 30003) on 127.0.0.1. The venv lives in Cargo's test temp dir and is reused. The
@@ -22,15 +23,14 @@ fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
-/// Words pip prints when it cannot reach the index (as opposed to a broken package or venv).
+/// Words pip prints when it cannot reach the index (as opposed to a broken package or venv, or a
+/// Python for which no wheel exists: those fail the test).
 fn registry_unreachable(pip_output: &str) -> bool {
     [
         "Temporary failure in name resolution",
         "Network is unreachable",
         "Failed to establish a new connection",
         "Max retries exceeded",
-        "No matching distribution found for ur-rtde",
-        "Could not find a version that satisfies the requirement ur-rtde",
         "connection timed out",
         "ProxyError",
     ]
@@ -100,5 +100,9 @@ fn sdu_ur_rtde_client_drives_the_simulator() {
     assert!(out.status.success(), "ur_rtde driver failed:\n{all}\nsimulator log:\n{}", log.join("\n"));
     assert!(all.contains("ur_rtde client: all checks passed"), "{all}");
     assert!(log.iter().any(|l| l.contains("program rtde_control started")), "{log:?}");
+    // The script ran as uploaded, through the interpreter: its own messages are in the log, to
+    // its last line, and none of its threads stopped with an error.
+    assert!(log.iter().any(|l| l == "RTDE Control Script Terminated"), "{log:?}");
+    assert!(!log.iter().any(|l| l.contains("stopped: runtime error")), "{log:?}");
     eprintln!("{all}");
 }

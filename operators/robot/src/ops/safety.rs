@@ -272,7 +272,9 @@ impl SafetyOperator {
             return Ok(());
         }
         if let Some((joint, value)) = self.gate.model.limit_violation(&state.joints) {
-            return Err(OperatorError::BadInput(format!("robot state: joint {joint} at {value} rad is outside its limits")));
+            return Err(OperatorError::BadInput(format!(
+                "robot state: joint {joint} at {value} rad is outside its limits"
+            )));
         }
         self.measured = Some(Measured {
             joints: state.joints,
@@ -398,7 +400,12 @@ mod tests {
         TrajectoryMsg::from_trajectory("world", &path)
     }
 
-    fn feed(op: &mut SafetyOperator, rec: &mut RecordingEmitter, port: &str, message: &MessageBuf) -> Result<(), OperatorError> {
+    fn feed(
+        op: &mut SafetyOperator,
+        rec: &mut RecordingEmitter,
+        port: &str,
+        message: &MessageBuf,
+    ) -> Result<(), OperatorError> {
         let spec = SafetyOperator::spec();
         op.on_input(Input { port, index: usize::from(port == "state"), message }, &mut rec.outputs(&spec))
     }
@@ -553,7 +560,11 @@ mod tests {
         // No state yet: the gate waits and says so.
         feed(&mut op, &mut rec, "trajectory", &trajectory).unwrap();
         assert!(rec.sent.is_empty());
-        assert!(rec.log_lines().iter().any(|l| l.starts_with("not checking yet: no robot state")), "{:?}", rec.log_lines());
+        assert!(
+            rec.log_lines().iter().any(|l| l.starts_with("not checking yet: no robot state")),
+            "{:?}",
+            rec.log_lines()
+        );
         // A state that is not connected is no measurement.
         let offline = RobotStateMsg { joints: HOME, ..RobotStateMsg::default() };
         feed(&mut op, &mut rec, "state", &Structured::encode(type_names::ROBOT_STATE, &offline, 1).unwrap()).unwrap();
@@ -573,7 +584,12 @@ mod tests {
         assert!(err.starts_with("trajectory refused at waypoint 0: joint") && err.contains("would jump"), "{err}");
         let mut wild = HOME;
         wild[1] = 9.0;
-        assert!(feed(&mut op, &mut rec, "state", &state(wild, 14.0)).unwrap_err().to_string().contains("outside its limits"));
+        assert!(
+            feed(&mut op, &mut rec, "state", &state(wild, 14.0))
+                .unwrap_err()
+                .to_string()
+                .contains("outside its limits")
+        );
         assert_eq!(rec.sent.len(), 1);
     }
 
@@ -591,7 +607,8 @@ mod tests {
         assert!(err.contains("no robot state newer than 1 ms (the last is"), "{err}");
         // A moving arm is no start either.
         let mut op = with_state_input(&defaults().with("state_wait_ms", 0i64));
-        let moving = RobotStateMsg { joints: HOME, joint_speeds: [0.1; 6], connected: true, ..RobotStateMsg::default() };
+        let moving =
+            RobotStateMsg { joints: HOME, joint_speeds: [0.1; 6], connected: true, ..RobotStateMsg::default() };
         feed(&mut op, &mut rec, "state", &Structured::encode(type_names::ROBOT_STATE, &moving, 1).unwrap()).unwrap();
         let err = feed(&mut op, &mut rec, "trajectory", &trajectory).unwrap_err().to_string();
         assert!(err.contains("the arm is moving"), "{err}");

@@ -219,7 +219,12 @@ mod tests {
             frame_id: "base".into(),
             source_frame_id: "base".into(),
             base_from_source: [0.0; 6],
-            start: CheckedStart { joints: HOME_JOINTS, tolerance: 0.01, source: StartSource::Parameter, controller_time: None },
+            start: CheckedStart {
+                joints: HOME_JOINTS,
+                tolerance: 0.01,
+                source: StartSource::Parameter,
+                controller_time: None,
+            },
             limits: CheckedLimits {
                 max_tcp_speed: 1.0,
                 max_tcp_acceleration: 2.5,
@@ -282,7 +287,8 @@ mod tests {
         let start = UR5.forward(&HOME_JOINTS);
         let target = Point3::from(start.translation.vector + Vector3::new(0.0, 0.0, -0.02));
         let t = Trajectory { waypoints: vec![Waypoint { position: target, orientation: start.rotation, speed: 0.1 }] };
-        let unchecked = Structured::encode(type_names::TRAJECTORY, &TrajectoryMsg::from_trajectory("base", &t), 1).unwrap();
+        let unchecked =
+            Structured::encode(type_names::TRAJECTORY, &TrajectoryMsg::from_trajectory("base", &t), 1).unwrap();
         let err = give(&mut op, &mut rec, unchecked).unwrap_err().to_string();
         assert!(err.contains(type_names::CHECKED_TRAJECTORY), "{err}");
         // A checked path with a jump in it (edited after the gate) is refused at decoding.

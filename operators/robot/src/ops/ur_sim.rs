@@ -1,7 +1,11 @@
 //! `robot/ur-sim`: runs the UR controller simulator ([`crate::ur_sim`]) inside a graph, on
 //! 127.0.0.1 by default, and publishes the simulated arm's `cellflow/RobotState`, so a graph can
 //! wire `robot/ur-rtde` to it as to a real arm. The controller's own log lines (program started,
-//! watchdog) become the node's info log.
+//! watchdog, the script's `textmsg`) become the node's info log.
+//!
+//! The node ends by itself, so a graph with a simulator ends when its work is done: once its
+//! last RTDE client has been gone for `idle_grace_ms` (with `end_when_clients_leave`; the grace
+//! lets a client reconnect), or after `run_for_s`.
 
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -21,6 +25,13 @@ pub struct UrSimOperator {
     publish_period: Duration,
     started: Instant,
     log_seen: u64,
+    end_when_clients_leave: bool,
+    idle_grace: Duration,
+    run_for: Option<Duration>,
+    /// A client has been connected.
+    had_clients: bool,
+    /// Since when no client is connected (after one was).
+    alone_since: Option<Instant>,
 }
 
 impl Operator for UrSimOperator {
@@ -43,6 +54,24 @@ impl Operator for UrSimOperator {
             20.0,
             "RobotState messages per second",
         ))
+        .param(ParamSpec::with_default(
+            "end_when_clients_leave",
+            ParamType::Bool,
+            true,
+            "end the node once the last RTDE client has gone (after idle_grace_ms)",
+        ))
+        .param(ParamSpec::with_default(
+            "idle_grace_ms",
+            ParamType::Int { min: Some(0), max: Some(600_000) },
+            1000i64,
+            "how long no client may be connected before the node ends (a client may reconnect)",
+        ))
+        .param(ParamSpec::with_default(
+            "run_for_s",
+            ParamType::Float { min: Some(0.0), max: Some(1e6) },
+            0.0,
+            "end the node after this long (s); 0 = no limit",
+        ))
     }
 
     fn new(params: &Params, _ctx: &InitContext) -> Result<Self, OperatorError> {
@@ -55,11 +84,17 @@ impl Operator for UrSimOperator {
         config.dashboard_addr = SocketAddr::new(host, port(params, "dashboard_port")?);
         config.script_addr = SocketAddr::new(host, port(params, "script_port")?);
         let sim = UrSim::start(config).map_err(OperatorError::other)?;
+        let run_for = params.f64("run_for_s")?;
         Ok(UrSimOperator {
             sim,
             publish_period: Duration::from_secs_f64(1.0 / params.f64("publish_hz")?),
             started: Instant::now(),
             log_seen: 0,
+            end_when_clients_leave: params.bool("end_when_clients_leave")?,
+            idle_grace: Duration::from_millis(u64::try_from(params.i64("idle_grace_ms")?).unwrap_or(0)),
+            run_for: (run_for > 0.0).then(|| Duration::from_secs_f64(run_for)),
+            had_clients: false,
+            alone_since: None,
         })
     }
 
@@ -77,7 +112,39 @@ impl Operator for UrSimOperator {
         }
         let ns = self.started.elapsed().as_nanos() as u64;
         out.send("state", Structured::encode(type_names::ROBOT_STATE, &state, ns)?)?;
+        if let Some(limit) = self.run_for
+            && self.started.elapsed() >= limit
+        {
+            out.log(LogLevel::Info, format!("ran for {:.1} s; ending", limit.as_secs_f64()));
+            return Ok(self.finish(out));
+        }
+        if self.sim.connection_count() > 0 {
+            self.had_clients = true;
+            self.alone_since = None;
+        } else if self.had_clients && self.end_when_clients_leave {
+            let since = *self.alone_since.get_or_insert_with(Instant::now);
+            if since.elapsed() >= self.idle_grace {
+                let ms = self.idle_grace.as_millis();
+                out.log(LogLevel::Info, format!("the last client has been gone for {ms} ms; ending"));
+                return Ok(self.finish(out));
+            }
+        }
         Ok(SourceState::Continue)
+    }
+}
+
+impl UrSimOperator {
+    /// The summary line of a run.
+    fn finish(&self, out: &mut Outputs<'_>) -> SourceState {
+        let (time, program) = self.sim.with_controller(|c| (c.time(), c.program_name().to_string()));
+        out.log(
+            LogLevel::Info,
+            format!(
+                "simulated {time:.1} s of controller time, {} RTDE connections, last program {program}",
+                self.sim.connections_accepted()
+            ),
+        );
+        SourceState::Done
     }
 }
 

@@ -266,7 +266,14 @@ impl SafetyGate {
 
             // A turn in place covers, at its speed, the distance its duration takes.
             let path_length = if length > 1e-9 { length } else { duration * waypoint.speed };
-            segments.push(self.timing_segment(&previous_joints, &q, path_length, waypoint.speed, stop_before, &mut previous_tangent));
+            segments.push(self.timing_segment(
+                &previous_joints,
+                &q,
+                path_length,
+                waypoint.speed,
+                stop_before,
+                &mut previous_tangent,
+            ));
             joints.push(q);
             durations.push(duration);
             previous_joints = q;
@@ -334,14 +341,20 @@ impl SafetyGate {
             for j in 0..6 {
                 // The tiny slack absorbs rounding of the profile's last partial sample.
                 if speed[j].abs() > self.model.max_joint_speed[j] * (1.0 + 1e-9) {
-                    let reason =
-                        RefusalReason::JointSpeed { joint: j, speed: speed[j].abs(), limit: self.model.max_joint_speed[j] };
+                    let reason = RefusalReason::JointSpeed {
+                        joint: j,
+                        speed: speed[j].abs(),
+                        limit: self.model.max_joint_speed[j],
+                    };
                     return Err(Refusal { waypoint, reason });
                 }
                 let acceleration = (speed[j] - previous_speed[j]).abs() / dt;
                 if acceleration > self.limits.max_joint_acceleration {
                     let limit = self.limits.max_joint_acceleration;
-                    return Err(Refusal { waypoint, reason: RefusalReason::JointAcceleration { joint: j, acceleration, limit } });
+                    return Err(Refusal {
+                        waypoint,
+                        reason: RefusalReason::JointAcceleration { joint: j, acceleration, limit },
+                    });
                 }
             }
             previous_speed = speed;
@@ -351,7 +364,10 @@ impl SafetyGate {
             let acceleration = v.abs() / dt;
             if acceleration > self.limits.max_joint_acceleration {
                 let limit = self.limits.max_joint_acceleration;
-                return Err(Refusal { waypoint: last, reason: RefusalReason::JointAcceleration { joint: j, acceleration, limit } });
+                return Err(Refusal {
+                    waypoint: last,
+                    reason: RefusalReason::JointAcceleration { joint: j, acceleration, limit },
+                });
             }
         }
         Ok(samples)

@@ -173,11 +173,14 @@ mod tests {
 
     fn run(segments: &[Segment], dt: f64) -> Vec<f64> {
         // Distance along the path at each sample, from the segment and fraction.
-        let starts: Vec<f64> = segments.iter().scan(0.0, |acc, s| {
-            let at = *acc;
-            *acc += s.length;
-            Some(at)
-        }).collect();
+        let starts: Vec<f64> = segments
+            .iter()
+            .scan(0.0, |acc, s| {
+                let at = *acc;
+                *acc += s.length;
+                Some(at)
+            })
+            .collect();
         std::iter::once(0.0)
             .chain(profile(segments, dt).unwrap().into_iter().map(|(i, f)| starts[i] + f * segments[i].length))
             .collect()

@@ -208,10 +208,17 @@ const OUTPUTS: [&str; 8] = [
 enum Motion {
     Idle,
     /// Waiting for the program and for a state to compare with the path's start.
-    Pending { path: Box<CheckedTrajectory>, uploaded: Option<Instant> },
+    Pending {
+        path: Box<CheckedTrajectory>,
+        uploaded: Option<Instant>,
+    },
     Streaming(Box<JointSetpoints>),
     /// The last setpoint is out; the arm is on its way there.
-    Settling { id: String, end: Joints, since: Instant },
+    Settling {
+        id: String,
+        end: Joints,
+        since: Instant,
+    },
 }
 
 impl Motion {
@@ -508,7 +515,8 @@ impl Worker {
                 let start = path.start.joints;
                 let tolerance = path.start.tolerance;
                 let checked_at = path.start.controller_time;
-                if let Some((j, diff)) = (0..6).map(|j| (j, (joints[j] - start[j]).abs())).find(|(_, d)| *d > tolerance) {
+                if let Some((j, diff)) = (0..6).map(|j| (j, (joints[j] - start[j]).abs())).find(|(_, d)| *d > tolerance)
+                {
                     self.refuse(
                         &id,
                         format!(
@@ -523,12 +531,13 @@ impl Worker {
                     self.refuse(&id, format!("the arm is moving (joint speeds {} rad/s)", vector(speeds)));
                     return None;
                 }
+                // The last state before a stop is not after it either.
                 if let (Some(stop), Some(at)) = (self.last_stop_time, checked_at)
-                    && at < stop
+                    && at <= stop
                 {
                     self.refuse(
                         &id,
-                        format!("it was checked from the state at {at:.3} s, before the stop at {stop:.3} s"),
+                        format!("it was checked from the arm's state at {at:.3} s, not after the stop at {stop:.3} s"),
                     );
                     return None;
                 }
@@ -588,11 +597,16 @@ impl Worker {
                         continue;
                     }
                     if path.arm_model != self.config.model.name {
-                        let reason = format!("it was checked for a {}, this arm is a {}", path.arm_model, self.config.model.name);
+                        let reason = format!(
+                            "it was checked for a {}, this arm is a {}",
+                            path.arm_model, self.config.model.name
+                        );
                         self.refuse(&path.id, reason);
                         continue;
                     }
-                    if let Some(j) = (0..6).find(|&j| path.limits.max_joint_speed[j] > self.config.model.max_joint_speed[j]) {
+                    if let Some(j) =
+                        (0..6).find(|&j| path.limits.max_joint_speed[j] > self.config.model.max_joint_speed[j])
+                    {
                         let reason = format!(
                             "its joint {j} speed limit {} rad/s is above the arm's {} rad/s",
                             path.limits.max_joint_speed[j], self.config.model.max_joint_speed[j]

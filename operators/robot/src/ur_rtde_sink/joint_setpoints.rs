@@ -70,7 +70,12 @@ mod tests {
         CheckedTrajectory {
             id: "t".into(),
             arm_model: "ur5".into(),
-            start: CheckedStart { joints: q(0.0), tolerance: 0.01, source: StartSource::Parameter, controller_time: None },
+            start: CheckedStart {
+                joints: q(0.0),
+                tolerance: 0.01,
+                source: StartSource::Parameter,
+                controller_time: None,
+            },
             limits: CheckedLimits {
                 max_tcp_speed: 1.0,
                 max_tcp_acceleration: 1.0,

@@ -61,11 +61,19 @@ enum Motion {
     /// At rest.
     Rest,
     Servo(Joints),
-    Speed { target: Joints, a: f64 },
+    Speed {
+        target: Joints,
+        a: f64,
+    },
     /// Slowing every joint at `a` rad/s², in proportion, to rest.
-    Stop { a: f64 },
+    Stop {
+        a: f64,
+    },
     /// Per-cycle joint targets of a movej/movel.
-    Path { targets: Vec<Joints>, next: usize },
+    Path {
+        targets: Vec<Joints>,
+        next: usize,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -689,7 +697,8 @@ impl Machine for Controller {
             _ => return Err(format!("rtde_set_watchdog: `{variable}` is not an input register")),
         }
         self.note(format!("rtde_set_watchdog({variable}, {min_frequency}, {action:?})"));
-        self.watchdog = Some(Watchdog { variable: variable.to_string(), min_hz: min_frequency, action, last_update: self.time() });
+        self.watchdog =
+            Some(Watchdog { variable: variable.to_string(), min_hz: min_frequency, action, last_update: self.time() });
         Ok(())
     }
     fn log(&mut self, text: String) {
@@ -792,7 +801,11 @@ mod tests {
         assert!(!c.is_program_running());
         assert_eq!(c.joints(), HOME, "the arm never moved");
         assert_eq!(c.output_int_register(25), program_state::REFUSED);
-        assert!(c.log_lines().any(|l| l == "cellflow_servo: setpoint jumps on joint 2"), "{:?}", c.log_lines().collect::<Vec<_>>());
+        assert!(
+            c.log_lines().any(|l| l == "cellflow_servo: setpoint jumps on joint 2"),
+            "{:?}",
+            c.log_lines().collect::<Vec<_>>()
+        );
         assert!(c.log_lines().any(|l| l.contains("stopped: halt at line")));
     }
 
@@ -835,7 +848,10 @@ mod tests {
         let mut target = c.tcp_pose();
         target[2] += 0.05;
         let p = |v: &[f64; 6]| format!("p[{}]", v.map(|x| x.to_string()).join(", "));
-        c.start_script(&format!("def m():\n  movel({}, a=1.2, v=0.25)\n  write_output_integer_register(0, 2)\nend\n", p(&target)));
+        c.start_script(&format!(
+            "def m():\n  movel({}, a=1.2, v=0.25)\n  write_output_integer_register(0, 2)\nend\n",
+            p(&target)
+        ));
         let mut cycles = 0;
         while c.output_int_register(0) != 2 {
             c.cycle();

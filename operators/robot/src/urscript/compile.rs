@@ -37,9 +37,19 @@ pub enum Op {
     JumpIfFalse(usize),
     /// `and`/`or`: when the left value decides (false for `and`, true for `or`), jump with it on
     /// the stack; otherwise drop it and evaluate the right side.
-    ShortCircuit { op: BinOp, to: usize },
-    Call { function: usize, args: usize },
-    CallBuiltin { name: String, args: usize, keywords: Vec<String> },
+    ShortCircuit {
+        op: BinOp,
+        to: usize,
+    },
+    Call {
+        function: usize,
+        args: usize,
+    },
+    CallBuiltin {
+        name: String,
+        args: usize,
+        keywords: Vec<String>,
+    },
     Return,
     Pop,
     Run(usize),
@@ -130,13 +140,7 @@ pub fn compile(program: &Program) -> Result<Compiled, ScriptError> {
     }
     let mut unknown_functions: Vec<String> = unknown.into_iter().collect();
     unknown_functions.sort();
-    Ok(Compiled {
-        name: main.name.clone(),
-        functions,
-        main: program.main,
-        globals: globals.names,
-        unknown_functions,
-    })
+    Ok(Compiled { name: main.name.clone(), functions, main: program.main, globals: globals.names, unknown_functions })
 }
 
 /// Calls `f(name, scope)` for every assignment in `body`, nested blocks included.
@@ -232,9 +236,7 @@ impl<'a> FunctionCompiler<'a> {
             let local = match scope {
                 Scope::Local => true,
                 Scope::Global => false,
-                Scope::Plain => {
-                    !is_main && !c.global_here.contains(&name) && !c.globals.declared.contains(&name)
-                }
+                Scope::Plain => !is_main && !c.global_here.contains(&name) && !c.globals.declared.contains(&name),
             };
             if local {
                 c.local(&name);
@@ -340,7 +342,11 @@ impl<'a> FunctionCompiler<'a> {
                 l.breaks.push(at);
             }
             Stmt::Continue { line } => {
-                let start = self.loops.last().map(|l| l.start).ok_or_else(|| ScriptError::new(*line, "`continue` outside a loop"))?;
+                let start = self
+                    .loops
+                    .last()
+                    .map(|l| l.start)
+                    .ok_or_else(|| ScriptError::new(*line, "`continue` outside a loop"))?;
                 self.emit(Op::Jump(start), *line);
             }
             Stmt::Kill { thread, line } => {

@@ -157,8 +157,7 @@ enum Slice {
 impl Interpreter {
     pub fn new(program: Arc<Compiled>) -> Interpreter {
         let main = program.main;
-        let mut interpreter =
-            Interpreter {
+        let mut interpreter = Interpreter {
             globals: vec![None; program.globals.len()],
             threads: Vec::new(),
             next_handle: 1,
@@ -532,7 +531,8 @@ impl Args<'_> {
     fn number(&mut self, i: usize, key: &str, default: Option<f64>) -> Result<f64, String> {
         match self.take(i, key) {
             Some(v) => {
-                let x = v.as_f64().ok_or_else(|| format!("{}: `{key}` must be a number, not {}", self.name, v.kind()))?;
+                let x =
+                    v.as_f64().ok_or_else(|| format!("{}: `{key}` must be a number, not {}", self.name, v.kind()))?;
                 if !x.is_finite() {
                     return Err(format!("{}: `{key}` is not finite", self.name));
                 }
@@ -697,7 +697,9 @@ fn call_builtin(
         "get_inverse_kin" => {
             let (_, x) = args.six(0, "x")?;
             let near = match args.take(1, "qnear") {
-                Some(v) => v.as_six().ok_or_else(|| format!("get_inverse_kin: `qnear` must be six numbers, not {}", v.kind()))?,
+                Some(v) => v
+                    .as_six()
+                    .ok_or_else(|| format!("get_inverse_kin: `qnear` must be six numbers, not {}", v.kind()))?,
                 None => m.actual_joints(),
             };
             let _ = args.number(2, "maxPositionError", Some(1e-10))?;
@@ -707,7 +709,9 @@ fn call_builtin(
         }
         "get_forward_kin" => {
             let q = match args.take(0, "q") {
-                Some(v) => v.as_six().ok_or_else(|| format!("get_forward_kin: `q` must be six numbers, not {}", v.kind()))?,
+                Some(v) => {
+                    v.as_six().ok_or_else(|| format!("get_forward_kin: `q` must be six numbers, not {}", v.kind()))?
+                }
                 None => m.actual_joints(),
             };
             no_tcp(&mut args, 1)?;
@@ -781,9 +785,11 @@ fn call_builtin(
             let n = match &v {
                 Value::Int(_) | Value::Float(_) => v.as_f64().map(f64::abs),
                 Value::Pose(p) => Some((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()),
-                Value::List(items) => items.iter().map(Value::as_f64).sum::<Option<f64>>().map(|_| {
-                    items.iter().filter_map(Value::as_f64).map(|x| x * x).sum::<f64>().sqrt()
-                }),
+                Value::List(items) => items
+                    .iter()
+                    .map(Value::as_f64)
+                    .sum::<Option<f64>>()
+                    .map(|_| items.iter().filter_map(Value::as_f64).map(|x| x * x).sum::<f64>().sqrt()),
                 _ => None,
             };
             (Value::Float(n.ok_or_else(|| format!("norm: cannot take the norm of {}", v.kind()))?), None)
@@ -827,7 +833,9 @@ fn no_tcp(args: &mut Args<'_>, i: usize) -> Result<(), String> {
     match args.take(i, "tcp") {
         None => Ok(()),
         Some(v) if v.as_six() == Some([0.0; 6]) => Ok(()),
-        Some(v) => Err(format!("{}: the simulator has no TCP offset, `tcp` must be p[0, 0, 0, 0, 0, 0], not {v}", args.name)),
+        Some(v) => {
+            Err(format!("{}: the simulator has no TCP offset, `tcp` must be p[0, 0, 0, 0, 0, 0], not {v}", args.name))
+        }
     }
 }
 

@@ -220,7 +220,10 @@ pub fn tokens(text: &str) -> Result<Vec<Lexeme>, ScriptError> {
                 (b'%', _) => (Token::Percent, i + 1),
                 _ => {
                     let ch = text[i..].chars().next().unwrap_or('?');
-                    return Err(ScriptError::new(start_line, format!("unexpected character `{}`", ch.escape_default())));
+                    return Err(ScriptError::new(
+                        start_line,
+                        format!("unexpected character `{}`", ch.escape_default()),
+                    ));
                 }
             }
         };

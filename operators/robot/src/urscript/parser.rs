@@ -106,10 +106,7 @@ pub fn parse(lexemes: &[Lexeme]) -> Result<Program, ScriptError> {
     parser.at += 1;
     let main = parser.function(false, first.line)?;
     if let Some(rest) = parser.peek() {
-        return Err(ScriptError::new(
-            rest.line,
-            format!("{} after the end of the program", rest.token.describe()),
-        ));
+        return Err(ScriptError::new(rest.line, format!("{} after the end of the program", rest.token.describe())));
     }
     let mut seen = HashSet::new();
     for f in &parser.functions {
@@ -215,7 +212,8 @@ impl Parser<'_> {
             match self.peek_token() {
                 Some(Token::Keyword(k)) if stops.contains(k) => return Ok(body),
                 None => {
-                    let expected: Vec<String> = stops.iter().map(|k| format!("`{}`", format!("{k:?}").to_lowercase())).collect();
+                    let expected: Vec<String> =
+                        stops.iter().map(|k| format!("`{}`", format!("{k:?}").to_lowercase())).collect();
                     return Err(ScriptError::new(
                         self.line(),
                         format!("the script ends before {}", expected.join(" or ")),
@@ -258,7 +256,8 @@ impl Parser<'_> {
                 Stmt::While { condition, body, line }
             }
             Token::Keyword(Keyword::Return) => {
-                let same_line = self.peek().is_some_and(|n| !n.after_newline && !matches!(n.token, Token::Keyword(Keyword::End)));
+                let same_line =
+                    self.peek().is_some_and(|n| !n.after_newline && !matches!(n.token, Token::Keyword(Keyword::End)));
                 let value = if same_line { Some(self.expression()?) } else { None };
                 Stmt::Return { value, line }
             }
@@ -547,7 +546,9 @@ mod tests {
         assert_eq!(p.functions[0].params, ["a", "b"]);
         let main = &p.functions[2].body;
         assert_eq!(main.len(), 2);
-        assert!(matches!(&main[1], Stmt::If { branches, otherwise, .. } if branches.len() == 2 && otherwise.len() == 1));
+        assert!(
+            matches!(&main[1], Stmt::If { branches, otherwise, .. } if branches.len() == 2 && otherwise.len() == 1)
+        );
     }
 
     #[test]
@@ -565,7 +566,8 @@ mod tests {
     fn statements_need_no_separator_and_return_takes_its_own_line() {
         // ur_rtde writes a register offset on the line after a comment, followed by the next
         // statement.
-        let p = program("def m():\n  global a = # offset\n0    global b = 1\n  def f():\n    return\n  end\nend\n").unwrap();
+        let p = program("def m():\n  global a = # offset\n0    global b = 1\n  def f():\n    return\n  end\nend\n")
+            .unwrap();
         let main = &p.functions[p.main].body;
         assert_eq!(main.len(), 2);
         assert!(matches!(&main[0], Stmt::Assign { name, value: Expr::Int(0), .. } if name == "a"));
@@ -574,7 +576,10 @@ mod tests {
 
     #[test]
     fn p_bracket_is_a_pose_unless_p_is_a_variable() {
-        let p = program("def m():\n  x = p[0, 0, 0.1, 0, 0, 0]\n  def s(p, k):\n    p[0] = p[0] * k\n    return p\n  end\nend\n").unwrap();
+        let p = program(
+            "def m():\n  x = p[0, 0, 0.1, 0, 0, 0]\n  def s(p, k):\n    p[0] = p[0] * k\n    return p\n  end\nend\n",
+        )
+        .unwrap();
         let Stmt::Assign { value, .. } = &p.functions[1].body[0] else { panic!() };
         assert!(matches!(value, Expr::Pose { items, .. } if items.len() == 6));
         let Stmt::Assign { name, indices, value, .. } = &p.functions[0].body[0] else { panic!() };
@@ -590,7 +595,9 @@ mod tests {
         assert!(program("def m():\n  x = 1\n").unwrap_err().message.contains("ends before `end`"));
         assert!(program("x = 1\n").unwrap_err().message.contains("def name()"));
         assert!(program("def m():\nend\ndef n():\nend\n").unwrap_err().message.contains("after the end"));
-        assert!(program("def m():\n  def f():\n  end\n  def f():\n  end\nend\n").unwrap_err().message.contains("twice"));
+        assert!(
+            program("def m():\n  def f():\n  end\n  def f():\n  end\nend\n").unwrap_err().message.contains("twice")
+        );
         let deep = format!("def m():\n  x = {}1{}\nend\n", "(".repeat(100), ")".repeat(100));
         assert!(program(&deep).unwrap_err().message.contains("nested more than"));
         let long = format!("def m():\n  x = 1{}\nend\n", " + 1".repeat(100));

@@ -86,7 +86,8 @@ impl Value {
                 items.get_mut(i).ok_or_else(|| out_of_range(i, len))?.set_at(rest, value)
             }
             Value::Pose(p) if rest.is_empty() => {
-                let v = value.as_f64().ok_or_else(|| format!("a pose element must be a number, not {}", value.kind()))?;
+                let v =
+                    value.as_f64().ok_or_else(|| format!("a pose element must be a number, not {}", value.kind()))?;
                 *p.get_mut(i).ok_or_else(|| out_of_range(i, 6))? = v;
                 Ok(())
             }

@@ -61,7 +61,8 @@ impl Machine for Bench {
         self.read_input_integer_register(n).map(|v| v != 0)
     }
     fn write_output_integer_register(&mut self, n: i64, value: i32) -> Result<(), String> {
-        let slot = usize::try_from(n).ok().and_then(|i| self.out_int.get_mut(i)).ok_or_else(|| format!("no register {n}"))?;
+        let slot =
+            usize::try_from(n).ok().and_then(|i| self.out_int.get_mut(i)).ok_or_else(|| format!("no register {n}"))?;
         *slot = value;
         Ok(())
     }
@@ -119,7 +120,9 @@ fn run(interpreter: &mut Interpreter, bench: &mut Bench, cycles: u64) -> Option<
 
 #[test]
 fn a_loop_with_sync_runs_once_per_cycle() {
-    let mut p = start("def m():\n  n = 0\n  while True:\n    n = n + 1\n    write_output_integer_register(0, n)\n    sync()\n  end\nend\n");
+    let mut p = start(
+        "def m():\n  n = 0\n  while True:\n    n = n + 1\n    write_output_integer_register(0, n)\n    sync()\n  end\nend\n",
+    );
     let mut bench = Bench::new();
     assert_eq!(run(&mut p, &mut bench, 5), None);
     assert_eq!(bench.out_int[0], 5);
@@ -159,7 +162,8 @@ fn threads_run_beside_the_program_and_can_be_killed_or_joined() {
 
 #[test]
 fn an_unknown_function_is_a_runtime_error_where_it_is_called() {
-    let mut p = start("def m():\n  write_output_integer_register(0, 7)\n  sync()\n  force_mode(p[0, 0, 0, 0, 0, 0])\nend\n");
+    let mut p =
+        start("def m():\n  write_output_integer_register(0, 7)\n  sync()\n  force_mode(p[0, 0, 0, 0, 0, 0])\nend\n");
     let mut bench = Bench::new();
     let end = run(&mut p, &mut bench, 10);
     assert_eq!(
@@ -212,7 +216,8 @@ fn runtime_errors_name_their_line() {
 
 #[test]
 fn halt_ends_the_program() {
-    let mut p = start("def m():\n  thread t():\n    while True:\n      sync()\n    end\n  end\n  run t()\n  halt\nend\n");
+    let mut p =
+        start("def m():\n  thread t():\n    while True:\n      sync()\n    end\n  end\n  run t()\n  halt\nend\n");
     assert_eq!(run(&mut p, &mut Bench::new(), 5), Some(ProgramEnd::Halted { line: 8 }));
     assert_eq!(p.thread_count(), 0);
 }
