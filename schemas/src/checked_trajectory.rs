@@ -119,7 +119,7 @@ impl CheckedTrajectoryMsg {
         all_finite(&self.base_from_source, "base_from_source")?;
         let start = &self.start;
         all_finite(&start.joints, "start.joints")?;
-        if !(fields::finite(start.tolerance, "start.tolerance")? > 0.0) {
+        if fields::finite(start.tolerance, "start.tolerance")? <= 0.0 {
             return Err(invalid("start.tolerance", format!("{} rad is not positive", start.tolerance)));
         }
         if let Some(t) = start.controller_time {
@@ -132,7 +132,7 @@ impl CheckedTrajectoryMsg {
             ("limits.max_joint_acceleration", l.max_joint_acceleration),
             ("limits.max_joint_step", l.max_joint_step),
         ] {
-            if !(fields::finite(v, field)? > 0.0) {
+            if fields::finite(v, field)? <= 0.0 {
                 return Err(invalid(field, format!("{v} is not positive")));
             }
         }
@@ -162,7 +162,7 @@ impl CheckedTrajectoryMsg {
         }
         for (i, w) in self.path.windows(2).enumerate() {
             let dt = w[1].time - w[0].time;
-            if !(dt > 0.0) {
+            if dt <= 0.0 {
                 return Err(invalid(
                     &format!("path[{}].time", i + 1),
                     format!("{} s is not after {} s", w[1].time, w[0].time),

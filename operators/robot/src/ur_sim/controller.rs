@@ -484,8 +484,8 @@ impl Controller {
             }
             Motion::Speed { target, a } => {
                 let (target, a) = (*target, *a);
-                for i in 0..6 {
-                    let v = self.qd[i] + (target[i] - self.qd[i]).clamp(-a * dt, a * dt);
+                for (i, t) in target.iter().enumerate() {
+                    let v = self.qd[i] + (t - self.qd[i]).clamp(-a * dt, a * dt);
                     self.qd[i] = v.clamp(-limit(i), limit(i));
                     self.q[i] += self.qd[i] * dt;
                 }
