@@ -17,7 +17,11 @@
 //!
 //! Layout `sequence` writes `DIR/<input>/<counter:06>.<ext>` (one file per message);
 //! `latest` overwrites `DIR/<input>.<ext>` (final artefacts like a mesh), through a temporary
-//! file and a rename so a reader never sees half a file.
+//! file and a rename so a reader never sees half a file; `jsonl` appends every message of an
+//! input as one line of `DIR/<input>.jsonl` (a log of a run, such as an arm's states), each line
+//! `{"timestamp_ns": …, "schema": …, "data": …}` with the structured payload as `data` (a text
+//! as a string, a pose as translation and rotation), started afresh by each run; binary
+//! messages (images, clouds, meshes) have no line form and are an error in this layout.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -49,25 +53,30 @@ pub enum Layout {
     Sequence,
     /// `DIR/<input>.<ext>`, overwritten by each message.
     Latest,
+    /// `DIR/<input>.jsonl`, one line per message.
+    JsonLines,
 }
 
 impl Layout {
-    const NAMES: &'static [&'static str] = &["sequence", "latest"];
+    const NAMES: &'static [&'static str] = &["sequence", "latest", "jsonl"];
 
     fn parse(name: &str) -> Option<Layout> {
         match name {
             "sequence" => Some(Layout::Sequence),
             "latest" => Some(Layout::Latest),
+            "jsonl" => Some(Layout::JsonLines),
             _ => None,
         }
     }
 }
 
-/// Per input: how many messages it wrote, and whether its `poses.txt` was started this run.
-#[derive(Clone, Debug, Default)]
+/// Per input: how many messages it wrote, whether its `poses.txt` was started this run, and its
+/// open JSON Lines file.
+#[derive(Debug, Default)]
 struct InputState {
     count: u64,
     poses_started: bool,
+    lines: Option<BufWriter<File>>,
 }
 
 pub struct WriteFiles {
@@ -136,8 +145,61 @@ impl WriteFiles {
                 create_dir(&dir)?;
                 dir.join(format!("{count:06}.{ext}"))
             }
-            Layout::Latest => self.dir.join(format!("{input}.{ext}")),
+            Layout::Latest | Layout::JsonLines => self.dir.join(format!("{input}.{ext}")),
         })
+    }
+
+    /// Appends one line to the input's `.jsonl` file (created, or emptied, by its first line).
+    fn write_line(&mut self, input: &str, index: usize, line: &serde_json::Value) -> Result<(), OperatorError> {
+        let path = self.dir.join(format!("{input}.jsonl"));
+        if self.inputs[index].lines.is_none() {
+            let file = File::create(&path).map_err(|e| io_error(&path, e))?;
+            self.inputs[index].lines = Some(BufWriter::new(file));
+            self.files_written += 1;
+        }
+        let Some(out) = self.inputs[index].lines.as_mut() else { return Ok(()) };
+        // Flushed per line, so a reader during the run sees whole lines.
+        serde_json::to_writer(&mut *out, line)
+            .map_err(std::io::Error::from)
+            .and_then(|()| out.write_all(b"\n"))
+            .and_then(|()| out.flush())
+            .map_err(|e| io_error(&path, e))
+    }
+
+    /// The line of one message in the `jsonl` layout.
+    fn json_line(name: &str, msg: &cellflow_api::MessageBuf) -> Result<serde_json::Value, OperatorError> {
+        let (timestamp_ns, schema, data) = match msg.raw()?.kind() {
+            MessageKind::Structured => {
+                let view = StructuredView::parse(msg)?;
+                let value: serde_json::Value = serde_json::from_slice(view.json).map_err(|e| {
+                    OperatorError::BadInput(format!("structured message `{}` does not hold JSON: {e}", view.schema))
+                })?;
+                (view.timestamp_ns, view.schema.to_string(), value)
+            }
+            MessageKind::Text => {
+                let view = TextView::parse(msg)?;
+                (msg.raw()?.timestamp_ns(), MessageKind::Text.type_name().to_string(), serde_json::json!(view.text))
+            }
+            MessageKind::Pose => {
+                let view = PoseView::parse(msg)?;
+                let pose = &view.frame_from_child;
+                let q = pose.rotation.coords;
+                let data = serde_json::json!({
+                    "frame_id": view.frame_id,
+                    "child_frame_id": view.child_frame_id,
+                    "translation": [pose.translation.x, pose.translation.y, pose.translation.z],
+                    "rotation_xyzw": [q.x, q.y, q.z, q.w],
+                });
+                (view.timestamp_ns, MessageKind::Pose.type_name().to_string(), data)
+            }
+            other => {
+                return Err(OperatorError::BadInput(format!(
+                    "layout `jsonl` writes structured, text and pose messages; input `{name}` carries {}",
+                    other.type_name()
+                )));
+            }
+        };
+        Ok(serde_json::json!({ "timestamp_ns": timestamp_ns, "schema": schema, "data": data }))
     }
 
     fn write_rgbd(&mut self, input: &str, index: usize, frame: &RgbdFrameView<'_>) -> Result<(), OperatorError> {
@@ -146,7 +208,7 @@ impl WriteFiles {
         let layout = self.layout;
         let name = |part: &str| match layout {
             Layout::Sequence => PathBuf::from(part).join(format!("{count:06}.png")),
-            Layout::Latest => PathBuf::from(format!("{part}.png")),
+            Layout::Latest | Layout::JsonLines => PathBuf::from(format!("{part}.png")),
         };
         let mut images = vec![("colour", frame.colour), ("depth", frame.depth)];
         if let Some(labels) = frame.labels {
@@ -201,7 +263,7 @@ impl WriteFiles {
     ) -> Result<(), OperatorError> {
         match self.layout {
             Layout::Sequence => write(path)?,
-            Layout::Latest => {
+            Layout::Latest | Layout::JsonLines => {
                 let mut tmp = path.as_os_str().to_owned();
                 tmp.push(".tmp");
                 let tmp = PathBuf::from(tmp);
@@ -239,7 +301,7 @@ impl Operator for WriteFiles {
             "layout",
             ParamType::Choice(Layout::NAMES),
             "sequence",
-            "`sequence`: DIR/<input>/<NNNNNN>.<ext> per message; `latest`: DIR/<input>.<ext>, overwritten",
+            "`sequence`: DIR/<input>/<NNNNNN>.<ext> per message; `latest`: DIR/<input>.<ext>, overwritten; `jsonl`: one line per message in DIR/<input>.jsonl",
         ))
     }
 
@@ -253,16 +315,23 @@ impl Operator for WriteFiles {
             check_file_name(name)?;
         }
         create_dir(&dir)?;
-        Ok(WriteFiles { dir, layout, inputs: vec![InputState::default(); ctx.input_names.len()], files_written: 0 })
+        let inputs = ctx.input_names.iter().map(|_| InputState::default()).collect();
+        Ok(WriteFiles { dir, layout, inputs, files_written: 0 })
     }
 
     fn on_input(&mut self, input: Input<'_>, _out: &mut Outputs<'_>) -> Result<(), OperatorError> {
         check_file_name(input.port)?;
         if input.index >= self.inputs.len() {
-            self.inputs.resize(input.index + 1, InputState::default());
+            self.inputs.resize_with(input.index + 1, InputState::default);
         }
         let (name, index, msg) = (input.port, input.index, input.message);
         let count = self.inputs[index].count;
+        if self.layout == Layout::JsonLines {
+            let line = WriteFiles::json_line(name, msg)?;
+            self.write_line(name, index, &line)?;
+            self.inputs[index].count += 1;
+            return Ok(());
+        }
         match msg.raw()?.kind() {
             MessageKind::Image => {
                 let view = ImageView::parse(msg)?;
@@ -317,7 +386,7 @@ impl Operator for WriteFiles {
                         let dir = self.dir.join(name);
                         self.write_pose(&dir, index, view.timestamp_ns, &view.frame_from_child)?;
                     }
-                    Layout::Latest => {
+                    Layout::Latest | Layout::JsonLines => {
                         let path = self.dir.join(format!("{name}.txt"));
                         let line = tum_pose_line(view.timestamp_ns, &view.frame_from_child);
                         self.write_bytes(&path, |out| out.write_all(line.as_bytes()))?;
@@ -498,6 +567,46 @@ mod tests {
         };
         feed(&mut op, "pose", 3, &pose.build()).unwrap();
         assert_eq!(std::fs::read_to_string(dir.path().join("pose.txt")).unwrap(), "2.500000 1 2 3 0 0 0 1\n");
+    }
+
+    #[test]
+    fn the_jsonl_layout_writes_one_line_per_message_into_one_file_per_input() {
+        let dir = tempfile::tempdir().unwrap();
+        // An older run's file is replaced, not appended to.
+        std::fs::write(dir.path().join("state.jsonl"), "old\n").unwrap();
+        let mut op = writer(dir.path(), "jsonl", &["state", "note", "pose"]);
+        for k in 0..3u64 {
+            let state = serde_json::json!({"joints": [0.1 * k as f64, 0, 0, 0, 0, 0], "connected": true});
+            let msg = Structured::encode("cellflow/RobotState", &state, 1000 + k).unwrap();
+            feed(&mut op, "state", 0, &msg).unwrap();
+        }
+        feed(&mut op, "note", 1, &Text::build("done", 7)).unwrap();
+        let pose = Pose {
+            frame_from_child: Isometry3::translation(1.0, 2.0, 3.0),
+            frame_id: "world".into(),
+            child_frame_id: "tool".into(),
+            timestamp_ns: 9,
+        };
+        feed(&mut op, "pose", 2, &pose.build()).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("state.jsonl")).unwrap();
+        let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        assert_eq!(lines.len(), 3, "{text}");
+        assert_eq!(lines[2]["timestamp_ns"], 1002);
+        assert_eq!(lines[2]["schema"], "cellflow/RobotState");
+        assert_eq!(lines[1]["data"]["joints"][0], 0.1);
+        let note: serde_json::Value =
+            serde_json::from_str(std::fs::read_to_string(dir.path().join("note.jsonl")).unwrap().trim()).unwrap();
+        assert_eq!((note["data"].as_str(), note["timestamp_ns"].as_u64()), (Some("done"), Some(7)));
+        let pose: serde_json::Value =
+            serde_json::from_str(std::fs::read_to_string(dir.path().join("pose.jsonl")).unwrap().trim()).unwrap();
+        assert_eq!(pose["data"]["translation"], serde_json::json!([1.0, 2.0, 3.0]));
+        // No line form for a cloud.
+        let cloud = PointCloud::from_slices("map", 0, &[[1.0, 2.0, 3.0]], None, None, None).unwrap();
+        let err = feed(&mut op, "note", 1, &cloud).unwrap_err().to_string();
+        assert!(err.contains("layout `jsonl` writes structured, text and pose messages"), "{err}");
+        let mut rec = RecordingEmitter::default();
+        op.on_stop(&mut Outputs::new(&[], &mut rec)).unwrap();
+        assert!(rec.log_lines()[0].starts_with("wrote 3 files"), "{:?}", rec.log_lines());
     }
 
     #[test]
