@@ -1,17 +1,21 @@
 # Chapter 5 back end on one machine: replay an affordance-labelled cloud of a hammer
 # held by a UR5 and a nail on a table → key geometric elements → pre-contact pose → hammering
 # trajectory (approach, Algorithm 1, retreat) → safety gate (IK, limits, collision with the
-# table and a post) → RTDE sink streaming it to the UR controller simulator on 127.0.0.1, which
-# moves the simulated arm. `record` writes the accepted trajectory, the pre-contact pose and the
-# arm's RobotState (latest) under <repo>/out/ch5_trajectory_demo/.
+# table and a post, timing) → the checked joint path → RTDE sink playing it back to the UR
+# controller simulator on 127.0.0.1, which runs the sink's URScript program and moves the
+# simulated arm. `record` writes the planned trajectory, the checked path and the pre-contact
+# pose under <repo>/out/ch5_trajectory_demo/; `log` writes every RobotState of the arm as one
+# line of state.jsonl.
 #
 # The sample data (graphs/data/ch5) comes from
 #   cargo run -p cellflow-robot --example ch5_sample_data -- graphs/data/ch5/hammer_and_nail.ply
 # which also prints `tcp_observed` (the simulator's home TCP) and the hammer's capsules.
-# World frame = robot base frame: the sink takes base-frame poses, the gate's output is in world.
+# World frame = robot base frame here (`base_from_world` is the identity); the gate converts the
+# planner's poses into the base frame once and hands the arm joints, in no frame.
 #
 #   cargo run --release -p cellflow-cli -- run graphs/ch5_trajectory_demo.yaml
-# `arm` ends after the trajectory is done; the simulator keeps serving until Ctrl-C.
+# The graph ends by itself: `arm` after the trajectory is done, the simulator a second after its
+# last client has gone.
 graph: ch5-trajectory-demo
 nodes:
   cloud:
@@ -54,11 +58,16 @@ nodes:
     op: robot/ur-rtde
     inputs:
       trajectory: safety.accepted
-    params: { host: 127.0.0.1, rtde_port: 39004, script_port: 39003, finish_after: 1 }
+    params: { host: 127.0.0.1, rtde_port: 39004, script_port: 39003, model: ur5, finish_after: 1 }
   record:
     op: io/write-files
     inputs:
-      trajectory: safety.accepted
+      planned: trajectory.trajectory
+      checked: safety.accepted
       pre_contact: contact.pose
-      state: arm.state
     params: { dir: ../out/ch5_trajectory_demo, layout: latest }
+  log:
+    op: io/write-files
+    inputs:
+      state: arm.state
+    params: { dir: ../out/ch5_trajectory_demo, layout: jsonl }

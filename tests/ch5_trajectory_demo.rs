@@ -1,8 +1,10 @@
 //! `graphs/ch5_trajectory_demo.yaml` run end to end on loopback: the bundled hammer-and-nail
-//! cloud → geometry → contact pose → trajectory → safety gate → `robot/ur-rtde` streaming to
-//! `robot/ur-sim`. The simulated arm must end where the accepted trajectory's last waypoint
-//! says (1 mm, 0.5°), read from the RobotState `io/write-files` records; and a scene with an
-//! obstacle in the hammer's path must stop the trajectory at the gate, so the arm never moves.
+//! cloud → geometry → contact pose → trajectory → safety gate → `robot/ur-rtde` playing the
+//! checked joint path to `robot/ur-sim`, which runs the sink's program in its interpreter. The
+//! graph must end by itself; the simulated arm must end at the checked path's last joints and so
+//! where the planned trajectory's last waypoint says (1 mm, 0.5°), read from the RobotState log
+//! `io/write-files` keeps (one JSON line per state); and a scene with an obstacle in the
+//! hammer's path must stop the trajectory at the gate, so the arm never moves.
 //!
 //! The simulator listens on free loopback ports picked here (`--set` overrides), so the test
 //! neither collides with the Python client test's fixed 30004 nor with a parallel run.
@@ -36,11 +38,13 @@ enum Seen {
 }
 
 /// Runs the demo graph with `extra` overrides until `until` returns true for what was seen so
-/// far (or the limit passes), then stops the graph (the simulator runs until asked to stop).
-fn run_demo(record_dir: &Path, extra: &[String], until: impl Fn(&[Seen]) -> bool) -> (RunReport, Vec<Seen>) {
+/// far (or the limit passes), then stops the graph if it has not ended; says whether it ended by
+/// itself.
+fn run_demo(record_dir: &Path, extra: &[String], until: impl Fn(&[Seen]) -> bool) -> (RunReport, Vec<Seen>, bool) {
     let [rtde, script, dashboard] = free_ports();
     let mut sets = vec![
         format!("record.dir={}", record_dir.display()),
+        format!("log.dir={}", record_dir.display()),
         format!("sim.rtde_port={rtde}"),
         format!("sim.script_port={script}"),
         format!("sim.dashboard_port={dashboard}"),
@@ -52,6 +56,7 @@ fn run_demo(record_dir: &Path, extra: &[String], until: impl Fn(&[Seen]) -> bool
     let registry = builtin_registry();
     let source = GraphSource::read(repo_root().join("graphs/ch5_trajectory_demo.yaml")).unwrap();
     let graph = load_graph(&source, &registry, &overrides).unwrap_or_else(|d| panic!("graph does not check: {d:?}"));
+    let nodes = graph.nodes.len();
     let (tx, rx) = mpsc::channel();
     let running = Executor::new(&graph, &registry)
         .on_event(move |event| {
@@ -66,17 +71,21 @@ fn run_demo(record_dir: &Path, extra: &[String], until: impl Fn(&[Seen]) -> bool
         .expect("graph starts");
     let deadline = Instant::now() + RUN_LIMIT;
     let mut seen = Vec::new();
-    while !until(&seen) {
+    let all_stopped = |seen: &[Seen]| seen.iter().filter(|s| matches!(s, Seen::Stopped(..))).count() == nodes;
+    while !until(&seen) && !all_stopped(&seen) {
         let left = deadline.saturating_duration_since(Instant::now());
         match rx.recv_timeout(left) {
             Ok(s) => seen.push(s),
             Err(_) => break,
         }
     }
-    running.request_stop();
+    let ended_by_itself = all_stopped(&seen);
+    if !ended_by_itself {
+        running.request_stop();
+    }
     let report = running.wait();
     seen.extend(rx.try_iter());
-    (report, seen)
+    (report, seen, ended_by_itself)
 }
 
 fn stopped(seen: &[Seen], node: &str) -> Option<NodeEnd> {
@@ -104,28 +113,47 @@ fn numbers(v: &Value) -> Vec<f64> {
     v.as_array().unwrap_or_else(|| panic!("{v} is not an array")).iter().map(|x| x.as_f64().unwrap()).collect()
 }
 
+/// The last line of a JSON Lines log.
+fn last_line(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines.len() > 10, "{}: one line per state, {} lines", path.display(), lines.len());
+    serde_json::from_str(lines[lines.len() - 1]).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 #[test]
-fn the_simulated_arm_ends_at_the_last_waypoint_of_the_accepted_trajectory() {
+fn the_graph_ends_by_itself_with_the_arm_at_the_end_of_the_checked_path() {
     let dir = tempfile::tempdir().unwrap();
-    let (report, seen) =
-        run_demo(dir.path(), &[], |seen| stopped(seen, "record").is_some() || !errors(seen).is_empty());
+    let (report, seen, ended) = run_demo(dir.path(), &[], |seen| !errors(seen).is_empty());
     assert_eq!(errors(&seen), Vec::<String>::new());
+    assert!(ended, "the graph ended by itself (the simulator once the arm had gone)");
     assert_eq!(stopped(&seen, "arm"), Some(NodeEnd::Finished), "the sink finished after one trajectory");
+    assert_eq!(stopped(&seen, "sim"), Some(NodeEnd::Finished), "the simulator ended when its client left");
     assert_eq!(report.node("safety").map(|n| n.errors), Some(0));
 
-    let trajectory = read_json(&dir.path().join("trajectory.json"));
-    let waypoints = trajectory["waypoints"].as_array().unwrap();
-    let joints = trajectory["joints"].as_array().expect("the gate attached the joint path");
-    assert_eq!(joints.len(), waypoints.len());
+    let planned = read_json(&dir.path().join("planned.json"));
+    let waypoints = planned["waypoints"].as_array().unwrap();
     assert!(waypoints.len() > 30, "approach, stroke and retreat: {} waypoints", waypoints.len());
+    let checked = read_json(&dir.path().join("checked.json"));
+    assert_eq!(checked["waypoint_count"].as_u64(), Some(waypoints.len() as u64));
+    assert_eq!(checked["frame_id"], "base");
+    let path = checked["path"].as_array().expect("the checked joint path");
+    let end_joints = numbers(&path.last().unwrap()["joints"]);
+
+    let last = last_line(&dir.path().join("state.jsonl"));
+    assert_eq!(last["schema"], "cellflow/RobotState");
+    let state = &last["data"];
+    assert_eq!(state["trajectories_completed"], 1);
+    assert_eq!(state["motion"]["state"], "idle");
+    assert_eq!(state["trajectory_id"], checked["id"]);
+    let joints = numbers(&state["joints"]);
+    let worst = joints.iter().zip(&end_joints).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-6, "the arm ends at the checked joints ({worst} rad off)");
+
     let last = waypoints.last().unwrap();
     let target = Vector3::from_vec(numbers(&last["position"]));
     let q = numbers(&last["orientation_xyzw"]);
     let target_rotation = UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]));
-
-    let state = read_json(&dir.path().join("state.json"));
-    assert_eq!(state["trajectories_completed"], 1);
-    assert_eq!(state["motion"]["state"], "idle");
     let tcp = numbers(&state["tcp_pose"]);
     let reached = Vector3::new(tcp[0], tcp[1], tcp[2]);
     let reached_rotation = UnitQuaternion::from_scaled_axis(Vector3::new(tcp[3], tcp[4], tcp[5]));
@@ -156,14 +184,14 @@ fn an_obstacle_in_the_hammer_path_stops_the_trajectory_at_the_gate() {
     )
     .unwrap();
     let extra = [format!("safety.scene={}", scene.display())];
-    let (_, seen) = run_demo(dir.path(), &extra, |seen| !errors(seen).is_empty());
+    let (_, seen, _) = run_demo(dir.path(), &extra, |seen| !errors(seen).is_empty());
     let errors = errors(&seen);
     assert_eq!(errors.len(), 1, "{errors:?}");
     let error = &errors[0];
     assert!(error.starts_with("safety: trajectory refused at waypoint "), "{error}");
     assert!(error.contains("collides with obstacle `block`"), "{error}");
     assert!(error.contains("link `tool["), "the hammer is what hits it: {error}");
-    assert!(!dir.path().join("trajectory.json").exists(), "nothing passed the gate");
+    assert!(!dir.path().join("checked.json").exists(), "nothing passed the gate");
     // The sink never had a trajectory: it was stopped with the graph, not finished.
     assert_ne!(stopped(&seen, "arm"), Some(NodeEnd::Finished));
 }
