@@ -129,6 +129,34 @@ fn a_node_stuck_past_the_grace_period_is_abandoned_and_the_run_still_returns() {
 }
 
 #[test]
+fn a_constructor_that_panics_is_reported_with_its_node_and_nothing_starts() {
+    let seen = probe("panic-build");
+    let graph = GraphBuilder::new("panic-build")
+        .node("ok", "test/count", Params::new().with("probe", "panic-build"))
+        .node("detector", "test/pass", Params::new().with("mode", "panic-in-new"))
+        .input("in", "ok.out", 2, QueuePolicy::Block)
+        .node("sink", "test/collect", Params::new().with("probe", "panic-build"))
+        .input("in", "detector.out", 2, QueuePolicy::Block)
+        .build();
+    let registry = registry();
+    let Err(StartError::Nodes(failures)) = Executor::new(&graph, &registry).start() else {
+        panic!("the start must fail");
+    };
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    assert!(
+        matches!(&failures[0], NodeStartError::BuildPanicked { node, op, panic }
+            if node == "detector" && op == "test/pass" && panic == "test/pass was told to panic while it was built"),
+        "{failures:?}"
+    );
+    let text = StartError::Nodes(failures).to_string();
+    assert_eq!(
+        text,
+        "node `detector` (test/pass) panicked while it was built: test/pass was told to panic while it was built"
+    );
+    assert!(seen.try_recv().is_err(), "no node ran");
+}
+
+#[test]
 fn a_node_that_cannot_be_built_is_named_and_nothing_starts() {
     let seen = probe("no-build");
     let graph = GraphBuilder::new("no-build")
@@ -150,4 +178,39 @@ fn a_node_that_cannot_be_built_is_named_and_nothing_starts() {
     assert!(text.contains("node `camera` (test/count): opening data/missing: no such file"), "{text}");
     assert!(text.contains("operator `test/nothing` is not registered"), "{text}");
     assert!(seen.try_recv().is_err(), "no node ran");
+}
+
+#[test]
+fn stage_progress_reaches_events_and_snapshots_and_logs_carry_no_second_prefix() {
+    let graph = GraphBuilder::new("stages").node("fragments", "test/stages", Params::new()).build();
+    let registry = registry();
+    let events = Arc::new(Mutex::new(Vec::new()));
+    let sink = events.clone();
+    let report = Executor::new(&graph, &registry)
+        .on_event(move |e| sink.lock().unwrap().push(e.clone()))
+        .start()
+        .expect("starts")
+        .wait();
+    let events = events.lock().unwrap();
+    let logs: Vec<&str> = events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Log { node, text, .. } if node == "fragments" => Some(text.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(logs, ["prefixed by the operator", "plain"]);
+    let stages: Vec<(String, u64, Option<u64>)> = events
+        .iter()
+        .filter_map(|e| match e {
+            Event::StageProgress { node, stage, done, total } if node == "fragments" => {
+                Some((stage.clone(), *done, *total))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(stages, (0..=3).map(|d| ("loop closures".to_string(), d, Some(3))).collect::<Vec<_>>());
+    let node = report.node("fragments").expect("reported");
+    assert_eq!(node.stage.as_ref().map(|s| s.to_string()).as_deref(), Some("loop closures 3/3"));
+    assert_eq!(node.progress, None, "a stage is not a source's progress");
 }
