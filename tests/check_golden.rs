@@ -218,7 +218,25 @@ fn a_trajectory_wired_past_the_gate_is_refused_naming_robot_safety() {
     assert!(d.message.contains("input `trajectory` of node `arm`"), "{}", d.message);
     assert!(d.message.contains("cellflow/CheckedTrajectory"), "{}", d.message);
     let hint = d.hint.as_deref().unwrap_or_default();
-    assert!(hint.contains("`robot/safety`"), "{hint}");
+    assert_eq!(
+        hint,
+        "put `robot/safety` (output `accepted`) in between: it takes cellflow/Trajectory and produces cellflow/CheckedTrajectory"
+    );
+}
+
+/// The gate is the only source of what an arm driver takes.
+#[test]
+fn only_robot_safety_produces_checked_trajectories() {
+    let registry = cellflow_cli::builtin_registry();
+    let producers: Vec<&str> = registry
+        .iter()
+        .filter(|e| e.spec.outputs.iter().any(|p| p.ty == PortType::Named(type_names::CHECKED_TRAJECTORY)))
+        .map(|e| e.spec.name)
+        .collect();
+    assert_eq!(producers, ["robot/safety"]);
+    let arm = registry.get("robot/ur-rtde").expect("the arm driver is registered");
+    let inputs: Vec<&PortType> = arm.spec.inputs.iter().map(|p| &p.ty).collect();
+    assert_eq!(inputs, [&PortType::Named(type_names::CHECKED_TRAJECTORY)]);
 }
 
 #[test]

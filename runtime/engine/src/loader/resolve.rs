@@ -82,7 +82,7 @@ pub(super) fn resolve(
     link_upstream(&mut states, &index, &ids, sink);
     check_outputs_exist(&states, sink);
     let order = topological_order(&states, sink);
-    resolve_types(&mut states, &order, sink);
+    resolve_types(&mut states, &order, registry, sink);
 
     let name = doc.name.as_ref()?.value.clone();
     if !sink.is_empty() || order.len() != states.len() {
@@ -447,7 +447,7 @@ fn report_cycles(states: &[NodeState], indegree: &[usize], sink: &mut Diagnostic
 
 /// In topological order: the type each input receives, checked against its port, and the
 /// type each output carries.
-fn resolve_types(states: &mut [NodeState], order: &[usize], sink: &mut DiagnosticSink) {
+fn resolve_types(states: &mut [NodeState], order: &[usize], registry: &Registry, sink: &mut DiagnosticSink) {
     for &i in order {
         let Some(spec) = states[i].spec else { continue };
         let doc = states[i].doc;
@@ -465,7 +465,7 @@ fn resolve_types(states: &mut [NodeState], order: &[usize], sink: &mut Diagnosti
             let (Some(port), Some(received)) = (input_port(spec, &input.port.value), &state.input_types[k]) else {
                 continue;
             };
-            check_type(states, i, input, port.ty(), received, sink);
+            check_type(states, i, input, port.ty(), received, registry, sink);
         }
         let outputs: Vec<Option<String>> = spec
             .outputs
@@ -489,6 +489,7 @@ fn check_type(
     input: &InputDoc,
     expected: &PortType,
     received: &str,
+    registry: &Registry,
     sink: &mut DiagnosticSink,
 ) {
     let PortType::Named(expected) = expected else { return };
@@ -521,12 +522,39 @@ fn check_type(
             .unwrap_or_default(),
         SourceRef::Timer(_) => Vec::new(),
     };
-    let hint = if alternatives.is_empty() {
-        format!("wire an output of type {expected}, or convert the message in a node in between")
-    } else {
+    let hint = if !alternatives.is_empty() {
         format!("outputs of that node with type {expected}: {}", quoted_list(&alternatives))
+    } else {
+        producer_hint(registry, received, expected)
     };
     sink.error(DiagnosticKind::TypeMismatch, source.pos, message, Some(hint));
+}
+
+/// Where `expected` can come from, from the registry: the operators that turn `received` into
+/// it (a node to put in between), else every operator with an output of that type.
+fn producer_hint(registry: &Registry, received: &str, expected: &str) -> String {
+    let is = |ty: &PortType, name: &str| matches!(ty, PortType::Named(n) if *n == name);
+    let mut converters = Vec::new();
+    let mut producers = Vec::new();
+    for entry in registry.iter() {
+        let spec = &entry.spec;
+        for output in spec.outputs.iter().filter(|p| is(&p.ty, expected)) {
+            let text = format!("`{}` (output `{}`)", spec.name, output.name);
+            if spec.inputs.iter().any(|p| is(&p.ty, received) || p.ty == PortType::Any) {
+                converters.push(text);
+            } else {
+                producers.push(text);
+            }
+        }
+    }
+    match (converters.as_slice(), producers.as_slice()) {
+        ([one], _) => format!("put {one} in between: it takes {received} and produces {expected}"),
+        ([_, ..], _) => {
+            format!("put one of {} in between: they take {received} and produce {expected}", converters.join(", "))
+        }
+        ([], [_, ..]) => format!("wire an output of type {expected}: {} produce it", producers.join(", ")),
+        ([], []) => format!("wire an output of type {expected}, or convert the message in a node in between"),
+    }
 }
 
 fn build_node(states: &[NodeState], i: usize) -> Option<Node> {
