@@ -43,9 +43,12 @@ nodes:
     op: robot/safety
     inputs:
       trajectory: trajectory.trajectory
+      # The arm's measured state, fed back: the gate checks from where the arm really is. A
+      # `latest` input holds only the newest state and never blocks the arm, so this edge may
+      # close the cycle safety → arm → safety.
+      state: { from: arm.state, policy: latest }
     params:
       model: ur5
-      start_joints: [0, -1.5707963267948966, 1.5707963267948966, -1.5707963267948966, -1.5707963267948966, 0]
       scene: data/ch5/scene.yaml
       # Handle and head of the hammer in the TCP frame (from the generator).
       tool_capsules:

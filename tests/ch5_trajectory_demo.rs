@@ -137,6 +137,8 @@ fn the_graph_ends_by_itself_with_the_arm_at_the_end_of_the_checked_path() {
     let checked = read_json(&dir.path().join("checked.json"));
     assert_eq!(checked["waypoint_count"].as_u64(), Some(waypoints.len() as u64));
     assert_eq!(checked["frame_id"], "base");
+    // Checked from the arm's measured state, fed back to the gate.
+    assert_eq!(checked["start"]["source"], "measured");
     let path = checked["path"].as_array().expect("the checked joint path");
     let end_joints = numbers(&path.last().unwrap()["joints"]);
 

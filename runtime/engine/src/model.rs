@@ -126,6 +126,10 @@ pub struct NodeInput {
     /// Queue depth (1 to [`bounds::MAX_QUEUE_DEPTH`]) and what a full queue does.
     pub queue: usize,
     pub policy: QueuePolicy,
+    /// A feedback edge (`policy: latest` in the graph file): queue 1, drop-oldest, so it holds
+    /// only the newest message and never blocks its producer; it is the one kind of edge a cycle
+    /// may run through, because it never waits.
+    pub feedback: bool,
     /// Only for an input fed across processes: how long its receiver polls the shared-memory
     /// queue before it sleeps on the wake-up event (zero: it sleeps at once, the default). Polling
     /// spends a core to skip the wake-up of an idle CPU (see docs/benchmarks.md).

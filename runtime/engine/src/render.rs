@@ -41,8 +41,10 @@ pub fn mermaid(graph: &Graph) -> String {
                 InputSource::Node { node, .. } => graph.node_index(node).map(|j| format!("n{j}")),
                 InputSource::Timer(period) => periods.iter().position(|p| p == period).map(|t| format!("t{t}")),
             };
+            // A feedback edge (`policy: latest`) is dotted.
+            let arrow = if input.feedback { "-.->" } else { "-->" };
             if let Some(from) = from {
-                let _ = writeln!(out, "    {from} -->|\"{}\"| n{i}", mermaid_text(&input.type_name));
+                let _ = writeln!(out, "    {from} {arrow}|\"{}\"| n{i}", mermaid_text(&input.type_name));
             }
         }
     }
@@ -72,8 +74,14 @@ pub fn dot(graph: &Graph) -> String {
                 InputSource::Node { node, .. } => node.clone(),
                 InputSource::Timer(period) => timer_name(*period),
             };
-            let _ =
-                writeln!(out, "    {} -> {} [label={}];", dot_id(&from), dot_id(&node.id), dot_id(&input.type_name));
+            let style = if input.feedback { ", style=dashed" } else { "" };
+            let _ = writeln!(
+                out,
+                "    {} -> {} [label={}{style}];",
+                dot_id(&from),
+                dot_id(&node.id),
+                dot_id(&input.type_name)
+            );
         }
     }
     out.push_str("}\n");
@@ -112,6 +120,7 @@ mod tests {
             type_name: ty.into(),
             queue: 1,
             policy: QueuePolicy::Block,
+            feedback: false,
             spin: Duration::ZERO,
         }
     }

@@ -249,7 +249,7 @@ fn source_schema() -> Value {
 }
 
 fn input_schema() -> Value {
-    let policies = [QueuePolicy::DropOldest.name(), QueuePolicy::Block.name()];
+    let policies = [QueuePolicy::DropOldest.name(), QueuePolicy::Block.name(), "latest"];
     json!({
         "oneOf": [
             { "$ref": "#/$defs/source" },
@@ -266,7 +266,7 @@ fn input_schema() -> Value {
                         "maximum": MAX_QUEUE_DEPTH,
                     },
                     "policy": {
-                        "description": "What a full queue does: `drop-oldest` (sensor streams) or `block` (commands, files).",
+                        "description": "What a full queue does: `drop-oldest` (sensor streams) or `block` (commands, files); `latest` makes the input a feedback edge (queue 1, drop-oldest, the only edge a cycle may run through).",
                         "enum": policies,
                     },
                     "spin_us": {

@@ -46,9 +46,16 @@ pub(super) struct InputDoc {
     pub source: Option<SourceDoc>,
     pub queue: Option<usize>,
     pub policy: Option<QueuePolicy>,
+    /// `policy: latest`: a feedback edge (queue 1, drop-oldest, outside the cycle check).
+    pub feedback: bool,
+    /// Where `queue` was written, if it was.
+    pub queue_pos: Option<Position>,
     /// `spin_us`: how long a receiver across processes polls before it sleeps.
     pub spin_us: Option<u64>,
 }
+
+/// The `policy` of a feedback input.
+pub(super) const LATEST: &str = "latest";
 
 #[derive(Debug)]
 pub(super) struct SourceDoc {
@@ -218,7 +225,8 @@ fn read_node(id: Located<String>, body: &YamlNode, sink: &mut DiagnosticSink) ->
 }
 
 fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink) -> InputDoc {
-    let mut input = InputDoc { port, source: None, queue: None, policy: None, spin_us: None };
+    let mut input =
+        InputDoc { port, source: None, queue: None, policy: None, feedback: false, queue_pos: None, spin_us: None };
     match &value.value {
         YamlValue::String(text) => input.source = source(value, text, sink),
         YamlValue::Map(_) => {
@@ -234,7 +242,8 @@ fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink
                     }
                     "queue" => match field.value {
                         YamlValue::Int(depth) if (1..=MAX_QUEUE_DEPTH as i64).contains(&depth) => {
-                            input.queue = usize::try_from(depth).ok()
+                            input.queue = usize::try_from(depth).ok();
+                            input.queue_pos = Some(field.pos);
                         }
                         _ => {
                             let message = format!(
@@ -263,9 +272,13 @@ fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink
                         if let Some(text) = string_value(field, "policy", sink) {
                             match QueuePolicy::parse(&text) {
                                 Some(policy) => input.policy = Some(policy),
+                                None if text == LATEST => {
+                                    input.policy = Some(QueuePolicy::DropOldest);
+                                    input.feedback = true;
+                                }
                                 None => {
                                     let message = format!("unknown queue policy `{text}`");
-                                    let hint = "`policy` is `drop-oldest` (sensor streams) or `block` (commands)";
+                                    let hint = "`policy` is `drop-oldest` (sensor streams), `block` (commands) or `latest` (a feedback edge that holds only the newest message)";
                                     sink.error(DiagnosticKind::InvalidValue, field.pos, message, Some(hint.into()));
                                 }
                             }
@@ -273,6 +286,13 @@ fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink
                     }
                     _ => {}
                 }
+            }
+            if let (true, Some(depth), Some(pos)) = (input.feedback, input.queue, input.queue_pos)
+                && depth != 1
+            {
+                let message = format!("input `{}` has `policy: latest` and `queue: {depth}`", input.port.value);
+                let hint = "a `latest` input holds exactly one message: leave `queue` out or write `queue: 1`";
+                sink.error(DiagnosticKind::InvalidValue, pos, message, Some(hint.into()));
             }
             if !saw_from {
                 let message = format!("input `{}` is missing field `from`", input.port.value);

@@ -4,8 +4,9 @@
 //! overrides applied, defaults filled in, required ones present, relative paths resolved;
 //! every input port is declared (or the operator takes variadic inputs) and every required
 //! one is wired. Across nodes: every input reads from an existing node and output; the inputs
-//! form no cycle; and, in topological order, every input receives the message type it
-//! declares (`SameAs` outputs take the type wired to their input). A problem in one node does
+//! form no cycle, except through feedback inputs (`policy: latest`), which are left out of the
+//! order; and, in topological order, every input receives the message type it declares
+//! (`SameAs` outputs take the type wired to their input), feedback inputs last. A problem in one node does
 //! not hide problems in others: what cannot be checked because of an earlier problem (the
 //! ports of an unknown operator) is skipped, not reported twice.
 
@@ -41,8 +42,11 @@ struct NodeState<'a> {
     spec: Option<&'a OperatorSpec>,
     params: Params,
     /// Indices of the upstream node of each input in `doc.inputs` (None for timers, malformed
-    /// sources and unknown nodes).
+    /// sources, unknown nodes and feedback inputs).
     upstream: Vec<Option<usize>>,
+    /// The upstream node of each feedback input (`policy: latest`), kept out of the cycle check
+    /// and the topological order.
+    feedback_upstream: Vec<Option<usize>>,
     /// Resolved type of each input in `doc.inputs` (None: unknown because of another problem).
     input_types: Vec<Option<String>>,
     /// Resolved type of each output in `spec.outputs`.
@@ -112,6 +116,7 @@ fn resolve_node<'a>(
         spec,
         params: Params::new(),
         upstream: vec![None; doc.inputs.len()],
+        feedback_upstream: vec![None; doc.inputs.len()],
         input_types: vec![None; doc.inputs.len()],
         output_types: Vec::new(),
     };
@@ -332,6 +337,7 @@ fn link_upstream(states: &mut [NodeState], index: &HashMap<&str, usize>, ids: &[
             let Some(source) = &input.source else { continue };
             match &source.source {
                 SourceRef::Node { node, .. } => match index.get(node.as_str()) {
+                    Some(&j) if input.feedback => state.feedback_upstream[k] = Some(j),
                     Some(&j) => state.upstream[k] = Some(j),
                     None => {
                         let message = format!(
@@ -351,7 +357,9 @@ fn link_upstream(states: &mut [NodeState], index: &HashMap<&str, usize>, ids: &[
 fn check_outputs_exist(states: &[NodeState], sink: &mut DiagnosticSink) {
     for state in states {
         for (k, input) in state.doc.inputs.iter().enumerate() {
-            let (Some(j), Some(source)) = (state.upstream[k], &input.source) else { continue };
+            let (Some(j), Some(source)) = (state.upstream[k].or(state.feedback_upstream[k]), &input.source) else {
+                continue;
+            };
             let SourceRef::Node { node, output } = &source.source else { continue };
             let Some(upstream_spec) = states[j].spec else { continue };
             if upstream_spec.find_output(output).is_none() {
@@ -440,15 +448,21 @@ fn report_cycles(states: &[NodeState], indegree: &[usize], sink: &mut Diagnostic
         } else {
             format!("the inputs form a cycle: {}", names.join(" -> "))
         };
-        let hint = "graphs must be acyclic; remove one of these inputs or feed it from another node".to_string();
+        let hint = "a cycle needs a feedback edge: mark one of these inputs `{ from: NODE.OUTPUT, policy: latest }` (it holds only the newest message and never blocks), or remove it".to_string();
         sink.error(DiagnosticKind::Cycle, pos, message, Some(hint));
     }
 }
 
 /// In topological order: the type each input receives, checked against its port, and the
-/// type each output carries.
+/// type each output carries; then the feedback inputs, whose upstream may come later in that
+/// order (a pass-through output of a feedback input is typed `any`).
 fn resolve_types(states: &mut [NodeState], order: &[usize], registry: &Registry, sink: &mut DiagnosticSink) {
     for &i in order {
+        for k in 0..states[i].doc.inputs.len() {
+            if states[i].feedback_upstream[k].is_some() {
+                states[i].input_types[k] = Some(UNKNOWN_TYPE.to_string());
+            }
+        }
         let Some(spec) = states[i].spec else { continue };
         let doc = states[i].doc;
         for (k, input) in doc.inputs.iter().enumerate() {
@@ -480,6 +494,22 @@ fn resolve_types(states: &mut [NodeState], order: &[usize], registry: &Registry,
             })
             .collect();
         states[i].output_types = outputs;
+    }
+    for &i in order {
+        let Some(spec) = states[i].spec else { continue };
+        let doc = states[i].doc;
+        for (k, input) in doc.inputs.iter().enumerate() {
+            let (Some(j), Some(source)) = (states[i].feedback_upstream[k], &input.source) else { continue };
+            let SourceRef::Node { output, .. } = &source.source else { continue };
+            let received = states[j]
+                .spec
+                .and_then(|s| s.output_index(output))
+                .and_then(|o| states[j].output_types.get(o).cloned().flatten());
+            states[i].input_types[k] = received.clone();
+            if let (Some(port), Some(received)) = (input_port(spec, &input.port.value), received) {
+                check_type(states, i, input, port.ty(), &received, registry, sink);
+            }
+        }
     }
 }
 
@@ -582,8 +612,9 @@ fn build_node(states: &[NodeState], i: usize) -> Option<Node> {
                 name: input.port.value.clone(),
                 source,
                 type_name: state.input_types[k].clone().unwrap_or_else(|| UNKNOWN_TYPE.to_string()),
-                queue: input.queue.unwrap_or(default_queue).max(1),
+                queue: if input.feedback { 1 } else { input.queue.unwrap_or(default_queue).max(1) },
                 policy: input.policy.unwrap_or(default_policy),
+                feedback: input.feedback,
                 spin: Duration::from_micros(input.spin_us.unwrap_or(0)),
             })
         })

@@ -55,6 +55,14 @@ fake_operator!(
 );
 
 fake_operator!(
+    FakeLoop,
+    OperatorSpec::new("test/loop", OperatorKind::Transform, "clouds back to label images")
+        .input(PortSpec::new("cloud", PortType::Named(type_names::POINT_CLOUD), "points"))
+        .output(PortSpec::new("image", PortType::Named(type_names::IMAGE), "labels"))
+        .output(PortSpec::new("cloud", PortType::Named(type_names::POINT_CLOUD), "the points again"))
+);
+
+fake_operator!(
     FakePass,
     OperatorSpec::new("test/pass", OperatorKind::Transform, "passes messages through")
         .input(PortSpec::new("in", PortType::Any, "anything"))
@@ -99,6 +107,7 @@ fn registry() -> Registry {
         .register::<FakeArm>()
         .register::<FakeCamera>()
         .register::<FakeCloud>()
+        .register::<FakeLoop>()
         .register::<FakePass>()
         .register::<FakeTicker>()
         .register::<FakeSink>();
@@ -464,6 +473,40 @@ nodes:
             (DiagnosticKind::Cycle, 3, 37, "the inputs form a cycle: a -> b -> c -> a"),
             (DiagnosticKind::Cycle, 7, 37, "node `e` reads its own output (cycle: e -> e)"),
         ]
+    );
+}
+
+#[test]
+fn a_cycle_through_a_latest_input_is_a_feedback_edge() {
+    // `c` feeds `a` back; the edge marked `latest` is the only way the cycle is accepted.
+    let text = "\
+graph: x
+nodes:
+  cam: { op: test/camera, params: { path: seq } }
+  a: { op: test/cloud, inputs: { frame: cam.rgbd, labels: { from: b.image, policy: latest } } }
+  b: { op: test/loop, inputs: { cloud: a.cloud } }
+";
+    let graph = load(text).unwrap_or_else(|d| panic!("{}", d.render_short()));
+    let ids: Vec<&str> = graph.nodes.iter().map(|n| n.id.as_str()).collect();
+    assert_eq!(ids, ["cam", "a", "b"], "the feedback edge is left out of the order");
+    let labels = graph.nodes[1].inputs.iter().find(|i| i.name == "labels").unwrap();
+    assert!(labels.feedback);
+    assert_eq!((labels.queue, labels.policy), (1, QueuePolicy::DropOldest));
+    assert_eq!(labels.type_name, type_names::IMAGE);
+    assert!(!graph.nodes[1].inputs.iter().find(|i| i.name == "frame").unwrap().feedback);
+    // Unmarked, the same wiring is a cycle; the hint says how to mark it.
+    let diagnostics = load(&text.replace(", policy: latest", "")).expect_err("a cycle");
+    let d = diagnostics.iter().find(|d| d.kind == DiagnosticKind::Cycle).expect("the cycle");
+    assert_eq!(d.message, "the inputs form a cycle: a -> b -> a");
+    assert!(d.hint.as_deref().unwrap_or_default().contains("policy: latest"), "{:?}", d.hint);
+    // A feedback edge holds one message: another depth is an error; and its type is checked.
+    let diagnostics = load(&text.replace("policy: latest", "policy: latest, queue: 3")).expect_err("depth");
+    assert!(diagnostics.iter().any(|d| d.message == "input `labels` has `policy: latest` and `queue: 3`"));
+    let diagnostics = load(&text.replace("b.image", "b.cloud")).expect_err("type");
+    assert!(
+        diagnostics.iter().any(|d| d.kind == DiagnosticKind::TypeMismatch && d.message.contains("`b.cloud`")),
+        "{}",
+        diagnostics.render_short()
     );
 }
 

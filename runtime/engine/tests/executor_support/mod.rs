@@ -351,6 +351,7 @@ impl GraphBuilder {
             type_name: type_name.into(),
             queue,
             policy,
+            feedback: false,
             spin: Duration::ZERO,
         });
         self
