@@ -1,6 +1,7 @@
 //! `cellflow/Trajectory`: TCP waypoints Wᵢ = [pᵢ qᵢ vᵢ] (thesis Algorithms 1 and 2), as a JSON
-//! payload of `cellflow/Structured`. Planners (`manipulation/trajectory`) produce it, the safety
-//! gate (`robot/safety`) attaches the joint path, the arm drivers (`robot/ur-rtde`) execute it.
+//! payload of `cellflow/Structured`. Planners (`manipulation/trajectory`) produce it and the
+//! safety gate (`robot/safety`) checks it; what reaches an arm driver is the gate's
+//! `cellflow/CheckedTrajectory`, never this.
 //!
 //! [`Trajectory`] is the decoded value, in nalgebra types; [`TrajectoryMsg`] is the wire form,
 //! with vectors `[x, y, z]` and quaternions `[x, y, z, w]` so that any language reads it.
@@ -64,8 +65,9 @@ pub struct WaypointMsg {
     pub speed: f64,
 }
 
-/// `cellflow/Trajectory` on the wire: TCP waypoints in `frame_id`; `joints` is set by the safety
-/// gate (one configuration per waypoint, radians, base to wrist 3) and absent before it.
+/// `cellflow/Trajectory` on the wire: TCP waypoints in `frame_id`; `joints`, when present, are
+/// configurations a producer suggests (one per waypoint, radians, base to wrist 3): the gate
+/// solves its own and does not read them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryMsg {
     pub frame_id: String,
