@@ -244,3 +244,34 @@ fn lists_poses_and_logic() {
     assert_eq!(bench.log, ["p[0.1, 0, 3, 0, 0, 0]"]);
     assert_eq!(bench.watchdog, Some(("input_int_register_24".into(), 10.0, WatchdogAction::Stop)));
 }
+
+#[test]
+fn no_edit_of_a_real_program_panics_the_compiler_or_the_interpreter() {
+    // Every third character of the sink's program replaced by characters that change its
+    // structure: each variant is either refused with an error or runs (and may stop with one).
+    let text = crate::ur_rtde_sink::control_program::control_program(
+        &crate::ur_rtde_sink::control_program::ProgramParams::normal_priority(500.0),
+    );
+    let (mut compiled, mut refused) = (0, 0);
+    for (at, _) in text.char_indices().step_by(3) {
+        for replacement in ["(", "]", ":", "\n", "\"", "9e9", "p[", " end "] {
+            let mut edited = text.clone();
+            let width = edited[at..].chars().next().map_or(0, char::len_utf8);
+            edited.replace_range(at..at + width, replacement);
+            match Compiled::from_text(&edited) {
+                Ok(program) => {
+                    compiled += 1;
+                    let mut p = Interpreter::new(Arc::new(program));
+                    let mut bench = Bench::new();
+                    bench.in_int[25] = 1;
+                    run(&mut p, &mut bench, 5);
+                }
+                Err(e) => {
+                    refused += 1;
+                    assert!(e.line >= 1, "{e}");
+                }
+            }
+        }
+    }
+    assert!(compiled > 0 && refused > 0, "{compiled} compiled, {refused} refused");
+}
