@@ -246,7 +246,7 @@ mod tests {
             limits: CheckedLimits {
                 max_tcp_speed: 1.0,
                 max_tcp_acceleration: 2.5,
-                max_joint_speed: [3.14; 6],
+                max_joint_speed: [3.0; 6],
                 max_joint_acceleration: 10.0,
                 max_joint_step: 0.5,
                 workspace: [-1.0, -1.0, 0.0, 1.0, 1.0, 1.2],
