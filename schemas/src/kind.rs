@@ -22,6 +22,10 @@ pub mod type_names {
     pub const ROBOT_STATE: &str = "cellflow/RobotState";
     /// Structured schema of [`crate::GeometricElementsMsg`].
     pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
+    /// Numbered marks over an image, for a planner ([`crate::MarkSet`]).
+    pub const MARK_SET: &str = "cellflow/MarkSet";
+    /// Structured schema of [`crate::SemanticMap`].
+    pub const SEMANTIC_MAP: &str = "cellflow/SemanticMap";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
@@ -38,10 +42,11 @@ pub enum MessageKind {
     Tick,
     Structured,
     Mesh,
+    MarkSet,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 9] = [
+    pub const ALL: [MessageKind; 10] = [
         MessageKind::Image,
         MessageKind::CameraInfo,
         MessageKind::RgbdFrame,
@@ -51,6 +56,7 @@ impl MessageKind {
         MessageKind::Tick,
         MessageKind::Structured,
         MessageKind::Mesh,
+        MessageKind::MarkSet,
     ];
 
     pub fn type_name(self) -> &'static str {
@@ -64,6 +70,7 @@ impl MessageKind {
             MessageKind::Tick => type_names::TICK,
             MessageKind::Structured => type_names::STRUCTURED,
             MessageKind::Mesh => type_names::MESH,
+            MessageKind::MarkSet => type_names::MARK_SET,
         }
     }
 
@@ -83,6 +90,7 @@ impl MessageKind {
             MessageKind::Tick => 7,
             MessageKind::Structured => 8,
             MessageKind::Mesh => 9,
+            MessageKind::MarkSet => 10,
         }
     }
 
