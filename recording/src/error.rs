@@ -21,7 +21,9 @@ pub enum RecordingError {
     #[error("{path}: corrupt {kind} record at byte {offset}: {reason}")]
     Corrupt { path: String, offset: u64, kind: &'static str, reason: String },
     /// A native channel's message is not a cellflow message of the channel's type.
-    #[error("{path}: message {sequence} on `{topic}` (in the record at byte {offset}) is not a valid {type_name}: {reason}")]
+    #[error(
+        "{path}: message {sequence} on `{topic}` (in the record at byte {offset}) is not a valid {type_name}: {reason}"
+    )]
     BadPayload { path: String, topic: String, sequence: u32, offset: u64, type_name: String, reason: String },
     /// A topic asked for is not in the file.
     #[error("{path}: no native channel `{topic}` in this recording (it has: {available})")]

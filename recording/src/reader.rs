@@ -11,6 +11,7 @@
 //! with [`ReadMode::UpToTruncation`] yields every message of every complete chunk and then
 //! reports where the file stops ([`MessageStream::truncation`]).
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -307,6 +308,15 @@ impl<'a> Walker<'a> {
         if opcode == op::FOOTER {
             self.ended = true;
             let rest = &self.bytes[end..];
+            if rest.len() < MAGIC.len() && MAGIC.starts_with(rest) {
+                return Some(Err(RecordingError::Truncated {
+                    path: self.path(),
+                    offset: end as u64,
+                    kind: "closing magic",
+                    need: MAGIC.len() as u64,
+                    available: rest.len() as u64,
+                }));
+            }
             if rest != MAGIC {
                 let kind = "footer";
                 let reason = if rest.len() < MAGIC.len() {
@@ -376,8 +386,10 @@ impl MessageStream<'_> {
                     match self.schemas.get(&channel.schema_id) {
                         Some(s) => s.clone(),
                         None => {
-                            let reason =
-                                format!("channel `{}` names schema {}, which comes nowhere before it", channel.topic, channel.schema_id);
+                            let reason = format!(
+                                "channel `{}` names schema {}, which comes nowhere before it",
+                                channel.topic, channel.schema_id
+                            );
                             return Err(self.corrupt(offset, kind, reason));
                         }
                     }
@@ -423,18 +435,71 @@ impl MessageStream<'_> {
     }
 
     fn read_chunk(&mut self, offset: u64, body: &[u8]) -> Result<(), RecordingError> {
-        let record = mcap::read::parse_record(op::CHUNK, body).map_err(|e| self.corrupt(offset, "chunk", e))?;
+        let record = parse(op::CHUNK, body).map_err(|e| self.corrupt(offset, "chunk", e))?;
         let Record::Chunk { header, data } = record else {
             return Err(self.corrupt(offset, "chunk", "does not parse as a chunk"));
         };
         *self.compressions.entry(header.compression.clone()).or_default() += 1;
         self.chunks += 1;
-        let reader = mcap::read::ChunkReader::new(header, &data).map_err(|e| self.corrupt(offset, "chunk", e))?;
-        for (index, inner) in reader.enumerate() {
-            let inner = inner.map_err(|e| self.corrupt(offset, "chunk", format!("record {index} inside it: {e}")))?;
-            self.take(inner, offset, "chunk")?;
+        let content = decompress(&header, &data).map_err(|e| self.corrupt(offset, "chunk", e))?;
+        if header.uncompressed_crc != 0 {
+            let crc = crc32fast::hash(&content);
+            if crc != header.uncompressed_crc {
+                let reason = format!("CRC of its records is {crc:08x}, the chunk says {:08x}", header.uncompressed_crc);
+                return Err(self.corrupt(offset, "chunk", reason));
+            }
+        }
+        // The records inside, framed like the top level; every length is checked against what
+        // the chunk holds before anything is read or allocated.
+        let mut at = 0usize;
+        while at < content.len() {
+            let left = content.len() - at;
+            let opcode = content[at];
+            let kind = record_kind(opcode);
+            let inside = |what: String| format!("at byte {at} of the chunk's records: {what}");
+            if left < RECORD_PREFIX {
+                return Err(self.corrupt(offset, kind, inside(format!("{left} B left, a record needs 9"))));
+            }
+            let len = u64::from_le_bytes(content[at + 1..at + RECORD_PREFIX].try_into().expect("8 bytes"));
+            if len > (left - RECORD_PREFIX) as u64 {
+                let what = format!("claims {len} B, the chunk has {} B left", left - RECORD_PREFIX);
+                return Err(self.corrupt(offset, kind, inside(what)));
+            }
+            let body = &content[at + RECORD_PREFIX..at + RECORD_PREFIX + len as usize];
+            let record = parse(opcode, body).map_err(|e| self.corrupt(offset, kind, inside(e)))?;
+            self.take(record, offset, kind)?;
+            at += RECORD_PREFIX + len as usize;
         }
         Ok(())
+    }
+
+    /// The data section's CRC (in the data end record) and the summary's (in the footer).
+    fn check_crc(&self, record: &Record<'_>, offset: u64) -> Result<(), RecordingError> {
+        let bytes = self.walker.bytes;
+        let (kind, saved, covered) = match record {
+            Record::DataEnd(end) if end.data_section_crc != 0 => ("data end", end.data_section_crc, 0..offset as usize),
+            Record::Footer(footer) if footer.summary_crc != 0 && footer.summary_start != 0 => {
+                // From the summary's start through the footer's summary_offset_start field.
+                let end = offset as usize + RECORD_PREFIX + 16;
+                let start = footer.summary_start as usize;
+                if start > offset as usize {
+                    let reason = format!("the summary starts at byte {start}, after the footer");
+                    return Err(self.corrupt(offset, "footer", reason));
+                }
+                ("footer", footer.summary_crc, start..end)
+            }
+            _ => return Ok(()),
+        };
+        let crc = crc32fast::hash(&bytes[covered.clone()]);
+        if crc == saved {
+            return Ok(());
+        }
+        let what = if kind == "footer" { "summary section" } else { "data section" };
+        let reason = format!(
+            "CRC of the {what} (bytes {}..{}) is {crc:08x}, the record says {saved:08x}",
+            covered.start, covered.end
+        );
+        Err(self.corrupt(offset, kind, reason))
     }
 
     fn advance(&mut self) -> Result<bool, RecordingError> {
@@ -455,12 +520,57 @@ impl MessageStream<'_> {
         } else if opcode == op::HEADER && offset != MAGIC.len() as u64 {
             return Err(self.corrupt(offset, kind, "a second header"));
         } else {
-            let parsed = mcap::read::parse_record(opcode, body).map_err(|e| self.corrupt(offset, kind, e))?;
+            let parsed = parse(opcode, body).map_err(|e| self.corrupt(offset, kind, e))?;
+            self.check_crc(&parsed, offset)?;
             // Schemas and channels repeat in the summary; only those in the data section count
             // as the file's own (the summary copies are checked to agree).
             self.take(parsed, offset, kind)?;
         }
         Ok(true)
+    }
+}
+
+/// The largest chunk this reader decompresses (a chunk holds at least one message; the
+/// largest cellflow messages, a dense cloud or a 4K RGB-D frame, are far below this).
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// The records of a chunk, uncompressed; the size the chunk claims bounds every allocation.
+fn decompress<'d>(header: &records::ChunkHeader, data: &'d [u8]) -> Result<Cow<'d, [u8]>, String> {
+    let size = header.uncompressed_size;
+    if size > MAX_CHUNK_BYTES {
+        return Err(format!("claims {size} B of records, more than the {MAX_CHUNK_BYTES} B a chunk may hold here"));
+    }
+    let size = size as usize;
+    match header.compression.as_str() {
+        "" if data.len() == size => Ok(Cow::Borrowed(data)),
+        "" => Err(format!("uncompressed, {} B of records where it claims {size}", data.len())),
+        "zstd" => {
+            let content = zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?;
+            if content.len() != size {
+                return Err(format!("zstd gave {} B where the chunk claims {size}", content.len()));
+            }
+            Ok(Cow::Owned(content))
+        }
+        "lz4" => {
+            use std::io::Read;
+            let decoder = lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?;
+            let mut content = Vec::with_capacity(size);
+            decoder.take(size as u64 + 1).read_to_end(&mut content).map_err(|e| format!("lz4: {e}"))?;
+            if content.len() != size {
+                return Err(format!("lz4 gave {} B where the chunk claims {size}", content.len()));
+            }
+            Ok(Cow::Owned(content))
+        }
+        other => Err(format!("unknown compression `{other}`")),
+    }
+}
+
+/// `mcap`'s record parser, with any panic inside it (a length it trusts) turned into an error.
+fn parse(opcode: u8, body: &[u8]) -> Result<Record<'static>, String> {
+    match std::panic::catch_unwind(|| mcap::read::parse_record(opcode, body).map(Record::into_owned)) {
+        Ok(Ok(record)) => Ok(record),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(_) => Err("the record's lengths do not fit its bytes".to_string()),
     }
 }
 
@@ -493,4 +603,3 @@ impl Iterator for MessageStream<'_> {
         }
     }
 }
-

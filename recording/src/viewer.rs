@@ -93,7 +93,12 @@ fn proto<T: Encode + prost::Message>(topic: String, message: &T) -> ViewerMessag
     ViewerMessage { topic, schema: schema_of::<T>(), data: message.encode_to_vec() }
 }
 
-fn json_message(topic: String, schema_name: &str, schema: serde_json::Value, value: &serde_json::Value) -> ViewerMessage {
+fn json_message(
+    topic: String,
+    schema_name: &str,
+    schema: serde_json::Value,
+    value: &serde_json::Value,
+) -> ViewerMessage {
     ViewerMessage {
         topic,
         schema: ViewerSchema {
@@ -172,7 +177,10 @@ pub fn encode(
                 out.push(image(format!("{topic}/labels"), frame, t, labels, message, images)?);
             }
             let k = view.intrinsics;
-            out.push(proto(format!("{topic}/calibration"), &calibration(frame, t, k.width, k.height, [k.fx, k.fy, k.cx, k.cy], None)));
+            out.push(proto(
+                format!("{topic}/calibration"),
+                &calibration(frame, t, k.width, k.height, [k.fx, k.fy, k.cx, k.cy], None),
+            ));
             if let Some(pose) = view.world_from_camera {
                 let transform = FrameTransform {
                     timestamp: Some(timestamp(t)),
@@ -189,7 +197,10 @@ pub fn encode(
             let k = view.intrinsics;
             let d = (view.distortion.model == 1).then_some(view.distortion.coeffs);
             let frame = frame_or(view.frame_id, node);
-            out.push(proto(topic, &calibration(frame, view.timestamp_ns, k.width, k.height, [k.fx, k.fy, k.cx, k.cy], d)));
+            out.push(proto(
+                topic,
+                &calibration(frame, view.timestamp_ns, k.width, k.height, [k.fx, k.fy, k.cx, k.cy], d),
+            ));
         }
         type_names::POSE => {
             let view = PoseView::parse(message).map_err(|e| e.to_string())?;
@@ -233,10 +244,16 @@ pub fn encode(
             let poses = trajectory
                 .waypoints
                 .iter()
-                .map(|w| Pose { position: Some(vector(&w.position)), orientation: Some(quaternion(&w.orientation_xyzw)) })
+                .map(|w| Pose {
+                    position: Some(vector(&w.position)),
+                    orientation: Some(quaternion(&w.orientation_xyzw)),
+                })
                 .collect();
             let frame = frame_or(&trajectory.frame_id, "world").to_string();
-            out.push(proto(topic, &PosesInFrame { timestamp: Some(timestamp(view.timestamp_ns)), frame_id: frame, poses }));
+            out.push(proto(
+                topic,
+                &PosesInFrame { timestamp: Some(timestamp(view.timestamp_ns)), frame_id: frame, poses },
+            ));
         }
         type_names::ROBOT_STATE => {
             let view = StructuredView::parse(message).map_err(|e| e.to_string())?;
@@ -359,8 +376,11 @@ fn point_cloud(view: &PointCloudView<'_>, node: &str) -> PointCloud {
         offset,
         r#type: ty as i32,
     };
-    let mut fields =
-        vec![field("x", 0, NumericType::Float32), field("y", 4, NumericType::Float32), field("z", 8, NumericType::Float32)];
+    let mut fields = vec![
+        field("x", 0, NumericType::Float32),
+        field("y", 4, NumericType::Float32),
+        field("z", 8, NumericType::Float32),
+    ];
     let mut stride = 12u32;
     if view.colour.is_some() {
         fields.push(field("red", 12, NumericType::Uint8));
@@ -408,7 +428,9 @@ fn scene_update(view: &MeshView<'_>, topic: &str, node: &str) -> SceneUpdate {
     let colors = view
         .colour
         .map(|c| {
-            c.iter().map(|c| Color { r: c[0] as f64 / 255.0, g: c[1] as f64 / 255.0, b: c[2] as f64 / 255.0, a: 1.0 }).collect()
+            c.iter()
+                .map(|c| Color { r: c[0] as f64 / 255.0, g: c[1] as f64 / 255.0, b: c[2] as f64 / 255.0, a: 1.0 })
+                .collect()
         })
         .unwrap_or_default();
     let triangles = TriangleListPrimitive {
@@ -475,9 +497,7 @@ fn joint_states(state: &RobotStateMsg, t: u64) -> serde_json::Value {
 }
 
 fn joint_states_schema() -> serde_json::Value {
-    let six = |description: &str| {
-        json!({ "type": "array", "items": { "type": "number" }, "minItems": 6, "maxItems": 6, "description": description })
-    };
+    let six = |description: &str| json!({ "type": "array", "items": { "type": "number" }, "minItems": 6, "maxItems": 6, "description": description });
     let mut schema = object_schema(
         "cellflow.JointStates",
         json!({

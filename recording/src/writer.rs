@@ -332,10 +332,8 @@ impl Recorder {
         // still names what it was recording.
         writer.mcap.flush().map_err(|e| RecordingError::write(&path, e))?;
 
-        let shared = Arc::new(Shared {
-            ports: ports.iter().map(|_| PortCounters::default()).collect(),
-            ..Shared::default()
-        });
+        let shared =
+            Arc::new(Shared { ports: ports.iter().map(|_| PortCounters::default()).collect(), ..Shared::default() });
         let (sender, receiver) = crossbeam_channel::bounded(options.queue.max(1));
         let thread_shared = shared.clone();
         let thread_options = options.clone();
@@ -366,7 +364,12 @@ impl Recorder {
     /// Records an engine log line on `/log` (`foxglove.Log`). Dropped, not waited for, when
     /// the queue is full: a log line never slows a node.
     pub fn log(&self, node: &str, level: log::Level, text: &str) {
-        let _ = self.sender.try_send(Job::Log { log_time: now_ns(), level, node: node.to_string(), text: text.to_string() });
+        let _ = self.sender.try_send(Job::Log {
+            log_time: now_ns(),
+            level,
+            node: node.to_string(),
+            text: text.to_string(),
+        });
     }
 
     pub fn stats(&self) -> RecorderStats {
@@ -476,7 +479,13 @@ impl FileWriter {
         self.mcap.write_to_known_channel(&header, data).map_err(|e| self.failed(e))
     }
 
-    fn record(&mut self, port: usize, log_time: u64, message: &MessageBuf, shared: &Shared) -> Result<(), RecordingError> {
+    fn record(
+        &mut self,
+        port: usize,
+        log_time: u64,
+        message: &MessageBuf,
+        shared: &Shared,
+    ) -> Result<(), RecordingError> {
         let publish_time = message.raw().map_or(0, |raw| raw.timestamp_ns());
         if let Some(channel) = self.ports[port].native {
             self.write(channel, log_time, publish_time, message.bytes())?;

@@ -55,6 +55,6 @@ pub use structured::{Structured, StructuredView};
 pub use text::{Text, TextView};
 pub use tick::{Tick, TickView};
 pub use trajectory::{Trajectory, TrajectoryMsg, Waypoint, WaypointMsg};
-pub use wire::{Envelope, MessageLayout, RawMessage, SectionRef, WireError};
 /// The wire version this build writes and reads (recordings name it on every native channel).
 pub use wire::VERSION as WIRE_VERSION;
+pub use wire::{Envelope, MessageLayout, RawMessage, SectionRef, WireError};
