@@ -355,6 +355,9 @@ pub struct OperatorSpec {
     pub params: Vec<ParamSpec>,
     /// When set, the operator takes inputs of any name (e.g. `io/write-files`), of this type.
     pub variadic_inputs: Option<PortType>,
+    /// When set, the graph file declares the outputs (`outputs: { NAME: TYPE }`), e.g. a replay
+    /// of whatever a recording holds; [`OperatorSpec::outputs`] is then empty.
+    pub variadic_outputs: bool,
     /// The source file that declares the operator, relative to the workspace root
     /// (`operators/recon/src/ops/tsdf.rs`): where `cellflow ops NAME` sends a reader.
     pub source: &'static str,
@@ -374,6 +377,7 @@ impl OperatorSpec {
             outputs: vec![],
             params: vec![],
             variadic_inputs: None,
+            variadic_outputs: false,
             source,
         }
     }
@@ -392,6 +396,12 @@ impl OperatorSpec {
     /// Accept inputs of any name, each of type `ty`.
     pub fn variadic_inputs(mut self, ty: PortType) -> OperatorSpec {
         self.variadic_inputs = Some(ty);
+        self
+    }
+
+    /// Outputs of any name, each of the type the graph file gives it.
+    pub fn variadic_outputs(mut self) -> OperatorSpec {
+        self.variadic_outputs = true;
         self
     }
 

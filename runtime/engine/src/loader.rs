@@ -17,6 +17,7 @@ mod document;
 mod input_source;
 mod nearest;
 mod param_value;
+pub mod redact;
 mod resolve;
 mod yaml_tree;
 

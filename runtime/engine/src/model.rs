@@ -38,6 +38,8 @@ pub struct Graph {
     pub name: String,
     /// Nodes in a topological order (every node after the nodes it reads from).
     pub nodes: Vec<Node>,
+    /// The `record:` block: which outputs go to an MCAP file, and how.
+    pub record: Option<RecordSpec>,
 }
 
 impl Graph {
@@ -209,5 +211,150 @@ impl RestartPolicy {
             RestartPolicy::OnFailure { .. } => "on-failure",
             RestartPolicy::Always { .. } => "always",
         }
+    }
+}
+
+/// A checked `record:` block (or `cellflow run --record`): the file and the outputs to record.
+/// The engine only names what to record; the CLI runs the recorder (`cellflow-recording`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordSpec {
+    /// Resolved like any path in the file (relative to the graph file's folder).
+    pub path: std::path::PathBuf,
+    /// In graph order, each output once.
+    pub ports: Vec<RecordedOutput>,
+    /// One of [`record_choices::COMPRESSIONS`].
+    pub compression: String,
+    /// One of [`record_choices::POLICIES`]: what a full recorder queue does.
+    pub policy: String,
+    /// Messages the recorder queue holds (1 to [`bounds::MAX_QUEUE_DEPTH`]).
+    pub queue: usize,
+    /// One of [`record_choices::IMAGES`]: how images are written for viewers.
+    pub images: String,
+}
+
+/// One recorded output.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RecordedOutput {
+    pub node: String,
+    pub output: String,
+    pub type_name: String,
+    /// One of [`record_choices::ENCODINGS`].
+    pub encoding: String,
+}
+
+impl RecordedOutput {
+    /// `node.output`, as inputs and topics write it.
+    pub fn port(&self) -> String {
+        format!("{}.{}", self.node, self.output)
+    }
+}
+
+/// The words a `record:` block takes (the recorder parses the same ones).
+pub mod record_choices {
+    pub const COMPRESSIONS: [&str; 3] = ["zstd", "lz4", "none"];
+    pub const ENCODINGS: [&str; 3] = ["both", "native", "foxglove"];
+    pub const POLICIES: [&str; 2] = ["drop", "block"];
+    pub const IMAGES: [&str; 2] = ["raw", "png"];
+    pub const DEFAULT_QUEUE: usize = 64;
+}
+
+/// `pattern` against `text`: `*` matches any run of characters (dots included), `?` one.
+pub fn glob_match(pattern: &str, text: &str) -> bool {
+    let (p, t): (Vec<char>, Vec<char>) = (pattern.chars().collect(), text.chars().collect());
+    // Iterative matching with one backtrack point: linear in practice, no recursion.
+    let (mut i, mut j, mut star, mut mark) = (0, 0, None, 0);
+    while j < t.len() {
+        if i < p.len() && (p[i] == '?' || p[i] == t[j]) {
+            i += 1;
+            j += 1;
+        } else if i < p.len() && p[i] == '*' {
+            star = Some(i);
+            mark = j;
+            i += 1;
+        } else if let Some(s) = star {
+            i = s + 1;
+            mark += 1;
+            j = mark;
+        } else {
+            return false;
+        }
+    }
+    p[i..].iter().all(|&c| c == '*')
+}
+
+impl Graph {
+    /// The outputs `patterns` name (`node.output`, globs, or `all`), in graph order, each with
+    /// the encoding of the last of `encodings` (pattern, encoding) that matches it, else
+    /// `default_encoding`. A pattern that matches nothing is an error naming it.
+    pub fn select_outputs(
+        &self,
+        patterns: &[String],
+        default_encoding: &str,
+        encodings: &[(String, String)],
+    ) -> Result<Vec<RecordedOutput>, String> {
+        let all = patterns.iter().any(|p| p == "all");
+        let mut unmatched: Vec<&String> = patterns.iter().filter(|p| *p != "all").collect();
+        let mut out = Vec::new();
+        for node in &self.nodes {
+            for output in &node.outputs {
+                let port = format!("{}.{}", node.id, output.name);
+                let hit = patterns.iter().filter(|p| *p != "all" && glob_match(p, &port)).collect::<Vec<_>>();
+                unmatched.retain(|p| !hit.contains(p));
+                if all || !hit.is_empty() {
+                    let encoding = encodings
+                        .iter()
+                        .rev()
+                        .find(|(p, _)| glob_match(p, &port))
+                        .map_or(default_encoding, |(_, e)| e.as_str());
+                    out.push(RecordedOutput {
+                        node: node.id.clone(),
+                        output: output.name.clone(),
+                        type_name: output.type_name.clone(),
+                        encoding: encoding.to_string(),
+                    });
+                }
+            }
+        }
+        if let Some(first) = unmatched.first() {
+            let outputs: Vec<String> = self
+                .nodes
+                .iter()
+                .flat_map(|n| n.outputs.iter().map(move |o| format!("`{}.{}`", n.id, o.name)))
+                .collect();
+            return Err(format!("`{first}` matches no output of this graph (outputs: {})", outputs.join(", ")));
+        }
+        Ok(out)
+    }
+}
+
+/// A `&'static str` for a name read from a file (port names and types are static in specs). Each
+/// distinct name is kept once for the life of the process, however often graphs are loaded.
+pub fn intern(name: &str) -> &'static str {
+    use std::collections::HashSet;
+    use std::sync::{Mutex, OnceLock};
+    static NAMES: OnceLock<Mutex<HashSet<&'static str>>> = OnceLock::new();
+    let mut names = NAMES.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(known) = names.get(name) {
+        return known;
+    }
+    let leaked: &'static str = Box::leak(name.to_string().into_boxed_str());
+    names.insert(leaked);
+    leaked
+}
+
+#[cfg(test)]
+mod record_tests {
+    use super::glob_match;
+
+    #[test]
+    fn globs_match_whole_names() {
+        assert!(glob_match("camera.rgbd", "camera.rgbd"));
+        assert!(glob_match("camera.*", "camera.rgbd"));
+        assert!(glob_match("*.rgbd", "camera.rgbd"));
+        assert!(glob_match("*", "a.b"));
+        assert!(glob_match("c?mera.*", "camera.x"));
+        assert!(!glob_match("camera", "camera.rgbd"));
+        assert!(!glob_match("*.pose", "camera.rgbd"));
+        assert!(glob_match("a*b*c", "aXbYbZc"));
     }
 }

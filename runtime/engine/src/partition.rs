@@ -160,7 +160,7 @@ impl Partition {
             }
             nodes.push(node);
         }
-        Ok(Graph { name: format!("{}/{process}", graph.name), nodes })
+        Ok(Graph { name: format!("{}/{process}", graph.name), nodes, record: None })
     }
 }
 

@@ -130,6 +130,7 @@ mod tests {
                     vec![],
                 ),
             ],
+            record: None,
         }
     }
 

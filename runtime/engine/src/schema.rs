@@ -38,6 +38,7 @@ pub fn graph_schema(registry: &Registry) -> Value {
     defs.insert("input".into(), input_schema());
     defs.insert("source".into(), source_schema());
     defs.insert("restart".into(), restart_schema());
+    defs.insert("record".into(), record_schema());
     json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "cellflow graph file",
@@ -56,6 +57,7 @@ pub fn graph_schema(registry: &Registry) -> Value {
                 "propertyNames": { "pattern": NAME_PATTERN },
                 "additionalProperties": { "$ref": "#/$defs/node" },
             },
+            "record": { "$ref": "#/$defs/record" },
         },
         "$defs": defs,
     })
@@ -90,6 +92,12 @@ fn node_schema(names: &[&str], operators: &[&OperatorSpec]) -> Value {
                 "maxLength": 48,
             },
             "restart": { "$ref": "#/$defs/restart" },
+            "outputs": {
+                "type": ["object", "null"],
+                "description": "Output name to message type, for operators whose outputs the file declares (`io/mcap-replay`).",
+                "propertyNames": { "pattern": "^[a-z0-9_-]+(\\.[a-z0-9_-]+)*$" },
+                "additionalProperties": { "type": "string" },
+            },
         },
         "allOf": per_operator,
     })
@@ -278,6 +286,48 @@ fn input_schema() -> Value {
                 },
             },
         ],
+    })
+}
+
+fn record_schema() -> Value {
+    use crate::model::record_choices as choices;
+    json!({
+        "type": "object",
+        "description": "Record outputs of this graph to an MCAP file (`cellflow run --record` does the same from the command line).",
+        "required": ["path"],
+        "additionalProperties": false,
+        "properties": {
+            "path": { "type": "string", "description": "The MCAP file, relative to this graph file." },
+            "topics": {
+                "description": "`all`, or the outputs to record: `NODE.OUTPUT`, with `*` and `?` globs.",
+                "oneOf": [{ "const": "all" }, { "type": "array", "items": { "type": "string" } }],
+                "default": "all",
+            },
+            "encoding": {
+                "description": "Channels per output: `native` (the message as it is, for exact replay), `foxglove` (viewer schemas), `both`.",
+                "enum": choices::ENCODINGS,
+                "default": choices::ENCODINGS[0],
+            },
+            "encodings": {
+                "type": "object",
+                "description": "Output pattern to encoding, overriding `encoding` for the outputs it matches.",
+                "additionalProperties": { "enum": choices::ENCODINGS },
+            },
+            "compression": { "enum": choices::COMPRESSIONS, "default": choices::COMPRESSIONS[0], "description": "Chunk compression." },
+            "policy": {
+                "enum": choices::POLICIES,
+                "default": choices::POLICIES[0],
+                "description": "What a full recorder queue does: `drop` the new message (counted), or `block` the producer.",
+            },
+            "queue": {
+                "type": "integer",
+                "minimum": 1,
+                "maximum": MAX_QUEUE_DEPTH,
+                "default": choices::DEFAULT_QUEUE,
+                "description": "Messages waiting for the recorder before `policy` applies.",
+            },
+            "images": { "enum": choices::IMAGES, "default": choices::IMAGES[0], "description": "Images for viewers: `raw` (RawImage) or `png` (CompressedImage)." },
+        },
     })
 }
 

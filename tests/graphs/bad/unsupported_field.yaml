@@ -5,4 +5,3 @@ nodes:
     op: camera/replay
     params: { path: data/seq }
     machine: agv
-record: { path: runs/x.mcap, topics: [camera.rgbd] }

@@ -33,14 +33,14 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use cellflow_api::{InitContext, OperatorError, OperatorKind, Registry};
+use cellflow_api::{InitContext, OperatorError, OperatorKind, PortSpec, PortType, Registry};
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use serde::Serialize;
 
 pub use control::StopHandle;
 pub use edge::{EdgeReceiver, EdgeSendError, EdgeSender, edge};
 pub use events::{ErrorAction, Event, EventSink, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
-pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError};
+pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError, Tap};
 pub use stats::{
     GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, OutletSnapshot, Progress,
     StageProgress,
@@ -69,6 +69,8 @@ pub struct Executor<'a> {
     events: EventSink,
     /// (node, output, outlet), in the order they were attached.
     outlets: Vec<(String, String, Box<dyn Outlet>)>,
+    /// (node, output, tap).
+    taps: Vec<(String, String, Box<dyn Tap>)>,
 }
 
 impl<'a> Executor<'a> {
@@ -79,6 +81,7 @@ impl<'a> Executor<'a> {
             grace_period: DEFAULT_GRACE_PERIOD,
             events: Arc::new(|_: &Event| {}),
             outlets: Vec::new(),
+            taps: Vec::new(),
         }
     }
 
@@ -86,6 +89,12 @@ impl<'a> Executor<'a> {
     /// in-process edges. The first outlet attached to an output lends the memory of its loans.
     pub fn outlet(mut self, node: &str, output: &str, outlet: Box<dyn Outlet>) -> Executor<'a> {
         self.outlets.push((node.to_string(), output.to_string(), outlet));
+        self
+    }
+
+    /// Hands every message output `output` of node `node` sends to `tap` as well (a recorder).
+    pub fn tap(mut self, node: &str, output: &str, tap: Box<dyn Tap>) -> Executor<'a> {
+        self.taps.push((node.to_string(), output.to_string(), tap));
         self
     }
 
@@ -109,7 +118,8 @@ impl<'a> Executor<'a> {
         let started = Instant::now();
         let control = Arc::new(RunControl::new(self.events.clone()));
         let outlets = std::mem::take(&mut self.outlets);
-        let mut plan = self.plan(&control, started, outlets)?;
+        let taps = std::mem::take(&mut self.taps);
+        let mut plan = self.plan(&control, started, outlets, taps)?;
 
         let (done_tx, done_rx) = crossbeam_channel::unbounded::<usize>();
         let mut timer_threads = Vec::new();
@@ -156,6 +166,7 @@ impl<'a> Executor<'a> {
         control: &Arc<RunControl>,
         started: Instant,
         outlets: Vec<(String, String, Box<dyn Outlet>)>,
+        taps: Vec<(String, String, Box<dyn Tap>)>,
     ) -> Result<Plan, StartError> {
         let graph = self.graph;
         let mut failures = Vec::new();
@@ -176,7 +187,21 @@ impl<'a> Executor<'a> {
             // A constructor is operator code like `on_input`: a panic in it is reported with the
             // node, and the graph does not start, instead of taking the process down.
             match catch_unwind(AssertUnwindSafe(|| entry.build(&node.params, &ctx))) {
-                Ok(Ok(operator)) => built.push(Some((operator, entry.spec.kind, entry.spec.outputs.clone()))),
+                Ok(Ok(operator)) => {
+                    let outputs = if entry.spec.variadic_outputs {
+                        // Outputs the graph file declared: their names and types become ports.
+                        node.outputs
+                            .iter()
+                            .map(|o| {
+                                let ty = PortType::Named(crate::model::intern(&o.type_name));
+                                PortSpec::new(crate::model::intern(&o.name), ty, "declared in the graph file")
+                            })
+                            .collect()
+                    } else {
+                        entry.spec.outputs.clone()
+                    };
+                    built.push(Some((operator, entry.spec.kind, outputs)))
+                }
                 Ok(Err(error)) => {
                     failures.push(NodeStartError::Build { node: node.id.clone(), op: node.op.clone(), error });
                     built.push(None);
@@ -242,20 +267,39 @@ impl<'a> Executor<'a> {
                 None => failures.push(NodeStartError::UnknownOutlet { node, output, edge: outlet.edge().to_string() }),
             }
         }
+        let mut wired_taps: Vec<Vec<Vec<Box<dyn Tap>>>> =
+            senders.iter().map(|outputs| outputs.iter().map(|_| Vec::new()).collect()).collect();
+        for (node, output, tap) in taps {
+            let slot = graph.node_index(&node).and_then(|p| {
+                let (_, _, ports) = built[p].as_ref()?;
+                Some((p, ports.iter().position(|port| port.name == output)?))
+            });
+            match slot {
+                Some((p, o)) => wired_taps[p][o].push(tap),
+                None if graph.node_index(&node).is_some_and(|p| built[p].is_none()) => {}
+                None => failures.push(NodeStartError::UnknownOutlet { node, output, edge: "record".to_string() }),
+            }
+        }
         if !failures.is_empty() {
             return Err(StartError::Nodes(failures));
         }
 
         let mut runners = Vec::with_capacity(graph.nodes.len());
         let mut stats = Vec::with_capacity(graph.nodes.len());
-        let parts = graph.nodes.iter().zip(built).zip(senders.into_iter().zip(wired_outlets)).zip(receivers);
-        for (((node, built), (edges, outlets)), inputs) in parts {
+        let wired = senders.into_iter().zip(wired_outlets).zip(wired_taps);
+        let parts = graph.nodes.iter().zip(built).zip(wired).zip(receivers);
+        for (((node, built), ((edges, outlets), taps)), inputs) in parts {
             // Every node was built: plan() returned above with the failures otherwise.
             let Some((operator, kind, output_ports)) = built else { continue };
             let outputs: Vec<OutputWiring> = output_ports
                 .iter()
-                .zip(edges.into_iter().zip(outlets))
-                .map(|(port, (edges, outlets))| OutputWiring { name: port.name.to_string(), edges, outlets })
+                .zip(edges.into_iter().zip(outlets).zip(taps))
+                .map(|(port, ((edges, outlets), taps))| OutputWiring {
+                    name: port.name.to_string(),
+                    edges,
+                    taps,
+                    outlets,
+                })
                 .collect();
             let node_stats = Arc::new(NodeStats::new(
                 &node.id,

@@ -15,7 +15,7 @@ use crossbeam_channel::Select;
 use super::control::RunControl;
 use super::edge::{EdgeReceiver, EdgeSendError, EdgeSender};
 use super::events::{ErrorAction, Event, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
-use super::outlet::{Outlet, OutletError};
+use super::outlet::{Outlet, OutletError, Tap};
 use super::stats::NodeStats;
 use crate::model::ErrorPolicy;
 use crate::stop_signal::StopSignal;
@@ -260,6 +260,8 @@ pub(crate) struct OutputWiring {
     /// The output port's name (for errors).
     pub name: String,
     pub edges: Vec<EdgeSender>,
+    /// Observers that see every message of the output (a recorder), before any edge.
+    pub taps: Vec<Box<dyn Tap>>,
     /// In the partition's order; the first one lends the memory of a loan (see [`NodeEmitter`]).
     pub outlets: Vec<Box<dyn Outlet>>,
 }
@@ -342,6 +344,9 @@ impl Emitter for NodeEmitter {
     fn emit(&mut self, output: usize, message: MessageBuf) -> Result<(), EmitError> {
         let wiring = self.wiring(output)?;
         let mut delivery = Delivery::default();
+        for tap in &wiring.taps {
+            tap.offer(&message);
+        }
         for outlet in &wiring.outlets {
             delivery.outlet(outlet.as_ref(), outlet.send_copy(message.bytes(), &self.interrupt));
         }
@@ -367,8 +372,12 @@ impl Emitter for NodeEmitter {
         let wiring = self.wiring(output)?;
         let mut delivery = Delivery::default();
         // Copies first: once published, the sample belongs to its consumer.
-        if !wiring.edges.is_empty() {
-            delivery.local(&wiring.edges, MessageBuf::copy_from_slice(memory.bytes()), &self.interrupt);
+        if !wiring.edges.is_empty() || !wiring.taps.is_empty() {
+            let copy = MessageBuf::copy_from_slice(memory.bytes());
+            for tap in &wiring.taps {
+                tap.offer(&copy);
+            }
+            delivery.local(&wiring.edges, copy, &self.interrupt);
         }
         if let Some((first, others)) = wiring.outlets.split_first() {
             for outlet in others {

@@ -14,7 +14,7 @@
 
 use std::sync::Arc;
 
-use cellflow_api::LentMemory;
+use cellflow_api::{LentMemory, MessageBuf};
 use serde::Serialize;
 
 use crate::stop_signal::StopSignal;
@@ -51,6 +51,12 @@ pub trait Outlet: Send {
     /// The producing node has ended. `end_of_stream`: it finished (the consumer's input closes,
     /// as in-process); otherwise it was stopped or crashed, and the consumer sees a gap.
     fn close(self: Box<Self>, end_of_stream: bool);
+}
+
+/// An observer of one node output that sees every message it sends, on the producer's thread
+/// (a recorder). It must not block for long: a slow tap slows the producer.
+pub trait Tap: Send {
+    fn offer(&self, message: &MessageBuf);
 }
 
 /// The counters of one outlet, readable from any thread.

@@ -23,6 +23,24 @@ pub(super) struct GraphDoc {
     pub name: Option<Located<String>>,
     /// In file order, first occurrence of each id only.
     pub nodes: Vec<NodeDoc>,
+    /// The `record:` block, shape-checked; its topics are matched in pass 2.
+    pub record: Option<RecordDoc>,
+}
+
+/// `record: { path, topics, encoding, encodings, compression, policy, queue, images }`.
+#[derive(Debug)]
+pub(super) struct RecordDoc {
+    pub pos: Position,
+    pub path: Option<Located<String>>,
+    /// `None`: every output (`all`).
+    pub topics: Option<Located<Vec<String>>>,
+    pub encoding: String,
+    /// (pattern, encoding) in file order.
+    pub encodings: Vec<(String, String)>,
+    pub compression: String,
+    pub policy: String,
+    pub queue: usize,
+    pub images: String,
 }
 
 #[derive(Debug)]
@@ -37,6 +55,8 @@ pub(super) struct NodeDoc {
     pub restart: Option<Located<RestartPolicy>>,
     /// `process` and the policy of that process, filled in once every node is read.
     pub deploy: Deployment,
+    /// `outputs:` (output name and message type), for operators that take any outputs.
+    pub outputs: Vec<(Located<String>, Located<String>)>,
 }
 
 #[derive(Debug)]
@@ -59,9 +79,10 @@ pub(super) struct SourceDoc {
     pub output_pos: Position,
 }
 
-const TOP_FIELDS: &[&str] = &["graph", "description", "nodes"];
-const TOP_RESERVED: &[&str] = &["record"];
-const NODE_FIELDS: &[&str] = &["op", "params", "inputs", "on_error", "process", "restart"];
+const TOP_FIELDS: &[&str] = &["graph", "description", "nodes", "record"];
+const TOP_RESERVED: &[&str] = &[];
+const NODE_FIELDS: &[&str] = &["op", "params", "inputs", "outputs", "on_error", "process", "restart"];
+const RECORD_FIELDS: &[&str] = &["path", "topics", "encoding", "encodings", "compression", "policy", "queue", "images"];
 const NODE_RESERVED: &[&str] = &["machine"];
 const INPUT_FIELDS: &[&str] = &["from", "queue", "policy", "spin_us"];
 
@@ -89,6 +110,7 @@ pub(super) fn read(tree: &YamlNode, sink: &mut DiagnosticSink) -> GraphDoc {
                 saw_nodes = true;
                 doc.nodes = read_nodes(value, sink);
             }
+            "record" => doc.record = read_record(value, sink),
             _ => {}
         }
     }
@@ -161,6 +183,7 @@ fn read_node(id: Located<String>, body: &YamlNode, sink: &mut DiagnosticSink) ->
         process: None,
         restart: None,
         deploy: Deployment::default(),
+        outputs: Vec::new(),
     };
     if body.as_map().is_none() {
         let message =
@@ -192,6 +215,16 @@ fn read_node(id: Located<String>, body: &YamlNode, sink: &mut DiagnosticSink) ->
                     }
                 }
             }
+            "outputs" => {
+                if let Some(()) = optional_mapping(value, "outputs", "output name to message type", sink) {
+                    for (name, ty) in unique_entries(value, "output", sink) {
+                        check_output_name(&name, sink);
+                        if let Some(text) = string_value(ty, "an output's type", sink) {
+                            node.outputs.push((name, Located { value: text, pos: ty.pos }));
+                        }
+                    }
+                }
+            }
             "process" => node.process = deployment::read_process(value, sink),
             "restart" => node.restart = deployment::read_restart(value, sink),
             "on_error" => {
@@ -215,6 +248,106 @@ fn read_node(id: Located<String>, body: &YamlNode, sink: &mut DiagnosticSink) ->
         sink.error(DiagnosticKind::MissingField, node.id.pos, message, Some(hint));
     }
     node
+}
+
+/// Declared output names may hold dots (`camera.rgbd`, a replayed topic): inputs read them as
+/// `NODE.camera.rgbd`, split at the first dot.
+fn check_output_name(name: &Located<String>, sink: &mut DiagnosticSink) {
+    let ok = !name.value.is_empty()
+        && name.value.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || "_-.".contains(c))
+        && !name.value.starts_with('.')
+        && !name.value.ends_with('.');
+    if !ok {
+        let hint = "output names are lowercase letters, digits, `_`, `-` and inner dots".to_string();
+        sink.error(DiagnosticKind::InvalidValue, name.pos, format!("invalid output name `{}`", name.value), Some(hint));
+    }
+}
+
+fn read_record(value: &YamlNode, sink: &mut DiagnosticSink) -> Option<RecordDoc> {
+    use crate::model::record_choices as choices;
+    if value.as_map().is_none() {
+        let message = format!("`record` should be a mapping, found {}", value.value.kind_name());
+        let hint = "write `record: { path: run.mcap, topics: [camera.rgbd] }`".to_string();
+        sink.error(DiagnosticKind::InvalidValue, value.pos, message, Some(hint));
+        return None;
+    }
+    let mut record = RecordDoc {
+        pos: value.pos,
+        path: None,
+        topics: None,
+        encoding: choices::ENCODINGS[0].to_string(),
+        encodings: Vec::new(),
+        compression: choices::COMPRESSIONS[0].to_string(),
+        policy: choices::POLICIES[0].to_string(),
+        queue: choices::DEFAULT_QUEUE,
+        images: choices::IMAGES[0].to_string(),
+    };
+    let choice = |field: &YamlNode, name: &str, allowed: &[&str], sink: &mut DiagnosticSink| -> Option<String> {
+        let text = string_value(field, name, sink)?;
+        if allowed.contains(&text.as_str()) {
+            return Some(text);
+        }
+        let hint = format!("`{name}` is one of {}", nearest::quoted_list(allowed));
+        sink.error(DiagnosticKind::InvalidValue, field.pos, format!("unknown {name} `{text}`"), Some(hint));
+        None
+    };
+    let mut saw_path = false;
+    for (key, field) in known_fields(value, RECORD_FIELDS, &[], "`record`", sink) {
+        match key.value.as_str() {
+            "path" => {
+                saw_path = true;
+                record.path = string_value(field, "path", sink).map(|p| Located { value: p, pos: field.pos });
+            }
+            "topics" => match &field.value {
+                YamlValue::String(s) if s == "all" => {}
+                YamlValue::Seq(items) => {
+                    let topics: Vec<String> =
+                        items.iter().filter_map(|item| string_value(item, "a topic", sink)).collect();
+                    record.topics = Some(Located { value: topics, pos: field.pos });
+                }
+                other => {
+                    let message = format!("`topics` should be `all` or a list of outputs, found {}", other.kind_name());
+                    let hint = "write `topics: [camera.rgbd, \"tsdf.*\"]` (NODE.OUTPUT, `*` globs) or `topics: all`";
+                    sink.error(DiagnosticKind::InvalidValue, field.pos, message, Some(hint.into()));
+                }
+            },
+            "encoding" => {
+                record.encoding = choice(field, "encoding", &choices::ENCODINGS, sink).unwrap_or(record.encoding)
+            }
+            "encodings" => {
+                if let Some(()) = optional_mapping(field, "encodings", "output pattern to encoding", sink) {
+                    for (pattern, encoding) in unique_entries(field, "pattern", sink) {
+                        if let Some(e) = choice(encoding, "encoding", &choices::ENCODINGS, sink) {
+                            record.encodings.push((pattern.value, e));
+                        }
+                    }
+                }
+            }
+            "compression" => {
+                record.compression =
+                    choice(field, "compression", &choices::COMPRESSIONS, sink).unwrap_or(record.compression)
+            }
+            "policy" => record.policy = choice(field, "policy", &choices::POLICIES, sink).unwrap_or(record.policy),
+            "images" => record.images = choice(field, "images", &choices::IMAGES, sink).unwrap_or(record.images),
+            "queue" => match field.value {
+                YamlValue::Int(depth) if (1..=MAX_QUEUE_DEPTH as i64).contains(&depth) => {
+                    record.queue = usize::try_from(depth).unwrap_or(record.queue)
+                }
+                _ => {
+                    let message =
+                        format!("`queue` should be an integer from 1 to {MAX_QUEUE_DEPTH}, found {}", field.shown());
+                    let hint = "how many messages wait for the recorder before `policy` applies".to_string();
+                    sink.error(DiagnosticKind::InvalidValue, field.pos, message, Some(hint));
+                }
+            },
+            _ => {}
+        }
+    }
+    if !saw_path {
+        let hint = "add `path: FILE.mcap` (relative to the graph file)".to_string();
+        sink.error(DiagnosticKind::MissingField, value.pos, "`record` is missing field `path`", Some(hint));
+    }
+    Some(record)
 }
 
 fn read_input(port: Located<String>, value: &YamlNode, sink: &mut DiagnosticSink) -> InputDoc {
@@ -378,7 +511,6 @@ fn known_fields<'t>(
 fn reserved_hint(key: &str) -> String {
     let what = match key {
         "machine" => "placing nodes on other hosts",
-        "record" => "recording edges to MCAP",
         _ => "this field",
     };
     format!("{what} is planned but not implemented; remove `{key}:` for now")

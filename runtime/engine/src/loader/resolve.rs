@@ -18,13 +18,13 @@ use cellflow_api::{OperatorSpec, ParamType, ParamValue, Params, PortSpec, PortTy
 use cellflow_schemas::type_names;
 
 use super::DiagnosticSink;
-use super::document::{GraphDoc, InputDoc, NodeDoc};
+use super::document::{GraphDoc, InputDoc, NodeDoc, RecordDoc};
 use super::input_source::SourceRef;
 use super::nearest::{quoted_list, suggestion};
 use super::param_value::{self, ParamProblem, ProblemKind};
 use super::yaml_tree::{self, Position, YamlNode, YamlValue};
 use crate::diagnostic::DiagnosticKind;
-use crate::model::{Graph, InputSource, Node, NodeInput, NodeOutput};
+use crate::model::{Graph, InputSource, Node, NodeInput, NodeOutput, RecordSpec};
 use crate::overrides::Override;
 
 /// The message type name recorded for an output whose type cannot be known before running
@@ -45,8 +45,17 @@ struct NodeState<'a> {
     upstream: Vec<Option<usize>>,
     /// Resolved type of each input in `doc.inputs` (None: unknown because of another problem).
     input_types: Vec<Option<String>>,
-    /// Resolved type of each output in `spec.outputs`.
+    /// The node's output ports: the spec's, or those the file declares for an operator with
+    /// variadic outputs.
+    outputs: Vec<(String, PortType)>,
+    /// Resolved type of each output in `outputs`.
     output_types: Vec<Option<String>>,
+}
+
+impl NodeState<'_> {
+    fn output_index(&self, name: &str) -> Option<usize> {
+        self.outputs.iter().position(|(n, _)| n == name)
+    }
 }
 
 pub(super) fn resolve(
@@ -89,7 +98,33 @@ pub(super) fn resolve(
         return None;
     }
     let nodes = order.iter().map(|&i| build_node(&states, i)).collect::<Option<Vec<Node>>>()?;
-    Some(Graph { name, nodes })
+    let mut graph = Graph { name, nodes, record: None };
+    if let Some(record) = &doc.record {
+        graph.record = Some(resolve_record(&graph, record, base_dir, sink)?);
+    }
+    sink.is_empty().then_some(graph)
+}
+
+/// The `record:` block against the built graph: every topic pattern must name an output.
+fn resolve_record(graph: &Graph, record: &RecordDoc, base_dir: &Path, sink: &mut DiagnosticSink) -> Option<RecordSpec> {
+    let path = record.path.as_ref()?;
+    let patterns = record.topics.as_ref().map_or_else(|| vec!["all".to_string()], |t| t.value.clone());
+    match graph.select_outputs(&patterns, &record.encoding, &record.encodings) {
+        Ok(ports) => Some(RecordSpec {
+            path: PathBuf::from(resolve_file_path(base_dir, &path.value)),
+            ports,
+            compression: record.compression.clone(),
+            policy: record.policy.clone(),
+            queue: record.queue,
+            images: record.images.clone(),
+        }),
+        Err(problem) => {
+            let pos = record.topics.as_ref().map_or(record.pos, |t| t.pos);
+            let hint = "topics are `NODE.OUTPUT`, with `*` and `?` globs, or `all`".to_string();
+            sink.error(DiagnosticKind::UnknownOutput, pos, format!("`record`: {problem}"), Some(hint));
+            None
+        }
+    }
 }
 
 fn resolve_node<'a>(
@@ -113,6 +148,7 @@ fn resolve_node<'a>(
         params: Params::new(),
         upstream: vec![None; doc.inputs.len()],
         input_types: vec![None; doc.inputs.len()],
+        outputs: Vec::new(),
         output_types: Vec::new(),
     };
     // Without an operator there is nothing to check parameters, ports or overrides against;
@@ -120,8 +156,42 @@ fn resolve_node<'a>(
     let Some(spec) = spec else { return state };
     state.params = resolve_params(doc, spec, overrides, base_dir, sink);
     check_inputs(doc, spec, sink);
-    state.output_types = vec![None; spec.outputs.len()];
+    state.outputs = declared_outputs(doc, spec, sink);
+    state.output_types = vec![None; state.outputs.len()];
     state
+}
+
+/// The spec's outputs, or, for an operator with variadic outputs, the file's `outputs:`.
+fn declared_outputs(doc: &NodeDoc, spec: &OperatorSpec, sink: &mut DiagnosticSink) -> Vec<(String, PortType)> {
+    if !spec.variadic_outputs {
+        if let Some((name, _)) = doc.outputs.first() {
+            let message = format!("`{}` has fixed outputs; `outputs:` is only for operators that take any", spec.name);
+            let names: Vec<&str> = spec.outputs.iter().map(|p| p.name).collect();
+            let hint = format!("its outputs are {}; remove `outputs:`", quoted_list(&names));
+            sink.error(DiagnosticKind::UnknownField, name.pos, message, Some(hint));
+        }
+        return spec.outputs.iter().map(|p| (p.name.to_string(), p.ty.clone())).collect();
+    }
+    let mut outputs = Vec::new();
+    for (name, ty) in &doc.outputs {
+        let port = if ty.value == UNKNOWN_TYPE {
+            PortType::Any
+        } else if ty.value.contains('/') && !ty.value.starts_with('/') && !ty.value.ends_with('/') {
+            PortType::Named(crate::model::intern(&ty.value))
+        } else {
+            let message = format!("`{}` is not a message type name", ty.value);
+            let hint = "message types are written `cellflow/Image`, `cellflow/RgbdFrame`, ...".to_string();
+            sink.error(DiagnosticKind::InvalidValue, ty.pos, message, Some(hint));
+            continue;
+        };
+        outputs.push((name.value.clone(), port));
+    }
+    if outputs.is_empty() && doc.outputs.is_empty() {
+        let message = format!("node `{}` (`{}`) declares no outputs", doc.id.value, spec.name);
+        let hint = "add `outputs: { NAME: TYPE }`, e.g. `outputs: { camera.rgbd: cellflow/RgbdFrame }`".to_string();
+        sink.error(DiagnosticKind::MissingField, doc.id.pos, message, Some(hint));
+    }
+    outputs
 }
 
 fn resolve_params(
@@ -354,9 +424,9 @@ fn check_outputs_exist(states: &[NodeState], sink: &mut DiagnosticSink) {
             let (Some(j), Some(source)) = (state.upstream[k], &input.source) else { continue };
             let SourceRef::Node { node, output } = &source.source else { continue };
             let Some(upstream_spec) = states[j].spec else { continue };
-            if upstream_spec.find_output(output).is_none() {
+            if states[j].output_index(output).is_none() {
                 let message = format!("node `{node}` (`{}`) has no output `{output}`", upstream_spec.name);
-                let names = upstream_spec.outputs.iter().map(|p| p.name);
+                let names = states[j].outputs.iter().map(|(n, _)| n.as_str());
                 let hint = suggestion(output, names, &format!("`{}` has outputs", upstream_spec.name), "");
                 sink.error(DiagnosticKind::UnknownOutput, source.output_pos, message, Some(hint));
             }
@@ -454,10 +524,8 @@ fn resolve_types(states: &mut [NodeState], order: &[usize], sink: &mut Diagnosti
         for (k, input) in doc.inputs.iter().enumerate() {
             let (Some(j), Some(source)) = (states[i].upstream[k], &input.source) else { continue };
             let SourceRef::Node { output, .. } = &source.source else { continue };
-            let received = states[j]
-                .spec
-                .and_then(|s| s.output_index(output))
-                .and_then(|o| states[j].output_types.get(o).cloned().flatten());
+            let received =
+                states[j].output_index(output).and_then(|o| states[j].output_types.get(o).cloned().flatten());
             states[i].input_types[k] = received;
         }
         let state = &states[i];
@@ -467,10 +535,10 @@ fn resolve_types(states: &mut [NodeState], order: &[usize], sink: &mut Diagnosti
             };
             check_type(states, i, input, port.ty(), received, sink);
         }
-        let outputs: Vec<Option<String>> = spec
+        let outputs: Vec<Option<String>> = state
             .outputs
             .iter()
-            .map(|port| match &port.ty {
+            .map(|(_, ty)| match ty {
                 PortType::Named(name) => Some((*name).to_string()),
                 PortType::Any => Some(UNKNOWN_TYPE.to_string()),
                 PortType::SameAs(input) => match state.doc.inputs.iter().position(|x| x.port.value == *input) {
@@ -509,13 +577,12 @@ fn check_type(
         SourceRef::Node { node, .. } => states
             .iter()
             .find(|s| s.doc.id.value == *node)
-            .and_then(|s| s.spec.map(|spec| (s, spec)))
-            .map(|(s, spec)| {
-                spec.outputs
+            .map(|s| {
+                s.outputs
                     .iter()
                     .zip(&s.output_types)
                     .filter(|(_, ty)| ty.as_deref() == Some(*expected))
-                    .map(|(p, _)| p.name)
+                    .map(|((name, _), _)| name.as_str())
                     .collect()
             })
             .unwrap_or_default(),
@@ -560,12 +627,12 @@ fn build_node(states: &[NodeState], i: usize) -> Option<Node> {
             })
         })
         .collect::<Option<Vec<NodeInput>>>()?;
-    let outputs = spec
+    let outputs = state
         .outputs
         .iter()
         .zip(&state.output_types)
-        .map(|(port, ty)| NodeOutput {
-            name: port.name.to_string(),
+        .map(|((name, _), ty)| NodeOutput {
+            name: name.clone(),
             type_name: ty.clone().unwrap_or_else(|| UNKNOWN_TYPE.to_string()),
         })
         .collect();

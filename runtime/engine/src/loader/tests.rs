@@ -236,16 +236,10 @@ fn unknown_fields_suggest_the_nearest_one() {
 
 #[test]
 fn reserved_fields_are_not_supported_yet() {
-    let text = "graph: x\nrecord: { path: a.mcap }\nnodes:\n  a:\n    op: test/sink\n    machine: m\n";
+    let text = "graph: x\nnodes:\n  a:\n    op: test/sink\n    machine: m\n";
     let diagnostics = load(text).expect_err("problems");
     let found: Vec<_> = diagnostics.iter().map(|d| (d.kind, d.line, d.message.as_str())).collect();
-    assert_eq!(
-        found,
-        [
-            (DiagnosticKind::UnsupportedField, 2, "field `record` is not supported yet"),
-            (DiagnosticKind::UnsupportedField, 6, "field `machine` is not supported yet"),
-        ]
-    );
+    assert_eq!(found, [(DiagnosticKind::UnsupportedField, 5, "field `machine` is not supported yet")]);
 }
 
 #[test]

@@ -293,7 +293,7 @@ pub struct GraphBuilder {
 
 impl GraphBuilder {
     pub fn new(name: &str) -> GraphBuilder {
-        GraphBuilder { graph: Graph { name: name.to_string(), nodes: vec![] } }
+        GraphBuilder { graph: Graph { name: name.to_string(), nodes: vec![], record: None } }
     }
 
     /// Adds a node; parameters not given take their defaults, as the loader would fill them in.
