@@ -11,5 +11,5 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-  mcap==1.6.0 mcap-protobuf-support==0.6.0 protobuf==6.33.5 rerun-sdk==0.41.0
+  mcap==1.6.0 mcap-protobuf-support==0.6.0 protobuf==7.37.0 rerun-sdk==0.41.0
 "$venv/bin/python" -c "import mcap, mcap_protobuf, google.protobuf; print('mcap readers:', mcap.__version__ if hasattr(mcap, '__version__') else 'ok')"

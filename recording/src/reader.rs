@@ -59,10 +59,11 @@ pub enum ReadMode {
     UpToTruncation,
 }
 
-/// An MCAP file, mapped into memory.
+/// An MCAP file, mapped into memory; clones share the map.
+#[derive(Clone)]
 pub struct RecordingFile {
-    path: PathBuf,
-    bytes: Bytes,
+    path: Arc<PathBuf>,
+    bytes: Arc<Bytes>,
 }
 
 enum Bytes {
@@ -72,8 +73,8 @@ enum Bytes {
 
 impl RecordingFile {
     pub fn open(path: impl AsRef<Path>) -> Result<RecordingFile, RecordingError> {
-        let path = path.as_ref().to_path_buf();
-        let file = std::fs::File::open(&path).map_err(|e| RecordingError::io(&path, e))?;
+        let path = Arc::new(path.as_ref().to_path_buf());
+        let file = std::fs::File::open(&*path).map_err(|e| RecordingError::io(&path, e))?;
         let len = file.metadata().map_err(|e| RecordingError::io(&path, e))?.len();
         let bytes = if len == 0 {
             Bytes::Empty
@@ -82,7 +83,7 @@ impl RecordingFile {
             // is outside what this reader can defend against (as for any mapped reader).
             Bytes::Mapped(unsafe { memmap2::Mmap::map(&file) }.map_err(|e| RecordingError::io(&path, e))?)
         };
-        Ok(RecordingFile { path, bytes })
+        Ok(RecordingFile { path, bytes: Arc::new(bytes) })
     }
 
     pub fn path(&self) -> &Path {
@@ -90,16 +91,19 @@ impl RecordingFile {
     }
 
     pub fn bytes(&self) -> &[u8] {
-        match &self.bytes {
+        match &*self.bytes {
             Bytes::Mapped(map) => map,
             Bytes::Empty => &[],
         }
     }
 
     /// Every message in file order (the order the recorder wrote them: arrival order).
-    pub fn messages(&self, mode: ReadMode) -> Result<MessageStream<'_>, RecordingError> {
+    pub fn messages(&self, mode: ReadMode) -> Result<MessageStream, RecordingError> {
+        Walker::new(&self.path, self.bytes())?;
         Ok(MessageStream {
-            walker: Walker::new(&self.path, self.bytes())?,
+            file: self.clone(),
+            at: MAGIC.len(),
+            ended: false,
             mode,
             channels: HashMap::new(),
             schemas: HashMap::new(),
@@ -139,7 +143,7 @@ impl RecordingFile {
             .collect();
         channels.sort_by(|a, b| a.0.topic.cmp(&b.0.topic));
         Ok(RecordingInfo {
-            path: self.path.clone(),
+            path: (*self.path).clone(),
             file_bytes: self.bytes().len() as u64,
             messages,
             span,
@@ -334,8 +338,11 @@ impl<'a> Walker<'a> {
 }
 
 /// Messages in file order; schemas, channels, chunks and metadata are taken in on the way.
-pub struct MessageStream<'a> {
-    walker: Walker<'a>,
+pub struct MessageStream {
+    file: RecordingFile,
+    /// Where the next top-level record starts, and whether the walk has ended.
+    at: usize,
+    ended: bool,
     mode: ReadMode,
     channels: HashMap<u16, Arc<ChannelInfo>>,
     schemas: HashMap<u16, (String, String)>,
@@ -349,7 +356,7 @@ pub struct MessageStream<'a> {
     finished: bool,
 }
 
-impl MessageStream<'_> {
+impl MessageStream {
     /// Where the file stopped early, once the stream has ended (only in
     /// [`ReadMode::UpToTruncation`]).
     pub fn truncation(&self) -> Option<&Truncation> {
@@ -367,7 +374,7 @@ impl MessageStream<'_> {
     }
 
     fn corrupt(&self, offset: u64, kind: &'static str, reason: impl std::fmt::Display) -> RecordingError {
-        RecordingError::Corrupt { path: self.walker.path(), offset, kind, reason: reason.to_string() }
+        RecordingError::Corrupt { path: self.file.path.display().to_string(), offset, kind, reason: reason.to_string() }
     }
 
     /// Takes in one record (top-level, or inside the chunk at `offset`).
@@ -474,8 +481,7 @@ impl MessageStream<'_> {
     }
 
     /// The data section's CRC (in the data end record) and the summary's (in the footer).
-    fn check_crc(&self, record: &Record<'_>, offset: u64) -> Result<(), RecordingError> {
-        let bytes = self.walker.bytes;
+    fn check_crc(&self, bytes: &[u8], record: &Record<'_>, offset: u64) -> Result<(), RecordingError> {
         let (kind, saved, covered) = match record {
             Record::DataEnd(end) if end.data_section_crc != 0 => ("data end", end.data_section_crc, 0..offset as usize),
             Record::Footer(footer) if footer.summary_crc != 0 && footer.summary_start != 0 => {
@@ -503,11 +509,15 @@ impl MessageStream<'_> {
     }
 
     fn advance(&mut self) -> Result<bool, RecordingError> {
-        let Some(next) = self.walker.next_record() else { return Ok(false) };
+        let file = self.file.clone();
+        let mut walker = Walker { path: &file.path, bytes: file.bytes(), at: self.at, ended: self.ended };
+        let next = walker.next_record();
+        (self.at, self.ended) = (walker.at, walker.ended);
+        let Some(next) = next else { return Ok(false) };
         let record = match next {
             Ok(record) => record,
             Err(RecordingError::Truncated { offset, kind, .. }) if self.mode == ReadMode::UpToTruncation => {
-                let message = next_err_text(&self.walker, offset, kind);
+                let message = next_err_text(&walker, offset, kind);
                 self.truncation = Some(Truncation { offset, kind, message });
                 return Ok(false);
             }
@@ -521,7 +531,7 @@ impl MessageStream<'_> {
             return Err(self.corrupt(offset, kind, "a second header"));
         } else {
             let parsed = parse(opcode, body).map_err(|e| self.corrupt(offset, kind, e))?;
-            self.check_crc(&parsed, offset)?;
+            self.check_crc(file.bytes(), &parsed, offset)?;
             // Schemas and channels repeat in the summary; only those in the data section count
             // as the file's own (the summary copies are checked to agree).
             self.take(parsed, offset, kind)?;
@@ -578,7 +588,7 @@ fn next_err_text(walker: &Walker, offset: u64, kind: &'static str) -> String {
     format!("{}: the file ends inside the {kind} record at byte {offset}", walker.path())
 }
 
-impl Iterator for MessageStream<'_> {
+impl Iterator for MessageStream {
     type Item = Result<RecordedMessage, RecordingError>;
 
     fn next(&mut self) -> Option<Self::Item> {

@@ -517,3 +517,8 @@ fn joint_states_schema() -> serde_json::Value {
     schema["required"] = json!(["name", "position", "velocity"]);
     schema
 }
+
+/// Foxglove's log levels, for callers that record log lines.
+pub mod log_level {
+    pub use foxglove::messages::log::Level;
+}

@@ -20,9 +20,9 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use crate::viewer::log_level as log;
 use cellflow_schemas::MessageBuf;
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
-use foxglove::messages::log;
 use mcap::records::{MessageHeader, Metadata};
 
 use crate::viewer::{self, ImageFormat, ViewerMessage};

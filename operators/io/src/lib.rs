@@ -9,6 +9,7 @@ use cellflow_api::Registry;
 
 /// Registers this family's operators: `io/write-files`, `io/read-ply`.
 pub fn register(registry: &mut Registry) {
+    registry.register::<ops::mcap_replay::McapReplay>();
     registry.register::<ops::read_ply::ReadPly>();
     registry.register::<ops::write_files::WriteFiles>();
 }

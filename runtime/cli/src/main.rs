@@ -5,7 +5,10 @@ mod bench_shm;
 mod bench_stats;
 mod check;
 mod graph;
+mod info;
 mod ops;
+mod record;
+mod replay;
 mod run;
 mod schema;
 mod supervise;
@@ -31,8 +34,12 @@ enum Command {
     Graph(graph::GraphArgs),
     /// Print the JSON Schema of graph files (operators, ports, parameters), for editors.
     Schema(schema::SchemaArgs),
-    /// Run a graph file.
+    /// Run a graph file (`--record OUT.mcap` records it).
     Run(run::RunArgs),
+    /// Replay a recording's native channels into a graph (by default the one it was recorded from).
+    Replay(replay::ReplayArgs),
+    /// Show what an MCAP recording holds: channels, counts, rates, time span.
+    Info(info::InfoArgs),
     /// Measure message-passing latency and throughput.
     Bench(bench::BenchArgs),
     /// The sender process of `bench --cross-process` (started by it).
@@ -54,6 +61,8 @@ fn main() -> ExitCode {
         Command::Graph(args) => graph::main(args),
         Command::Schema(args) => schema::main(args),
         Command::Run(args) => run::main(args),
+        Command::Replay(args) => replay::main(args),
+        Command::Info(args) => info::main(args),
         Command::Bench(args) => bench::main(args),
         Command::BenchShmSender(args) => bench_shm::sender_main(args),
         Command::ProcessGroup(args) => supervise::group_main(args),

@@ -15,15 +15,18 @@ mod status_view;
 pub(crate) mod summary;
 
 use std::io::{self, IsTerminal};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
 use cellflow_api::LogLevel;
+use cellflow_api::Registry;
 use cellflow_engine::executor::{Event, Executor, GraphSnapshot, MAX_GRACE_PERIOD, Outcome, RunReport};
+use cellflow_engine::model::{Graph, RecordSpec};
 use cellflow_engine::overrides::Override;
+use cellflow_recording::RecorderStats;
 
 use crate::check::{DiagnosticFormat, LoadFailure, load, write_failure};
 
@@ -48,6 +51,8 @@ pub struct RunArgs {
     /// How long queues may drain after Ctrl-C or SIGTERM before they are abandoned (`2s`, `500ms`).
     #[arg(long, default_value = "2s", value_parser = parse_grace_period)]
     grace_period: Duration,
+    #[command(flatten)]
+    record: crate::record::RecordArgs,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -91,6 +96,20 @@ trait RunObserver {
     /// Called every [`REFRESH`] with fresh counters.
     fn refresh(&mut self, snapshot: &GraphSnapshot);
     fn finish(&mut self, report: &RunReport);
+    /// The recorder's counters: live (every refresh), then once more after the file is closed.
+    fn recording(&mut self, stats: &RecorderStats, closed: bool);
+}
+
+/// Everything `cellflow run` needs besides the checked graph (`cellflow replay` builds its own).
+pub struct RunSettings<'a> {
+    pub file: &'a Path,
+    /// The graph file's text, for the recording's metadata.
+    pub text: String,
+    pub overrides: &'a [Override],
+    pub log_format: LogFormat,
+    pub log_level: LogLevelArg,
+    pub grace_period: Duration,
+    pub record: Option<RecordSpec>,
 }
 
 pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
@@ -106,25 +125,50 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::FAILURE);
         }
     };
+    let record = match crate::record::plan(&graph, &args.record) {
+        Ok(record) => record,
+        Err(problem) => {
+            eprintln!("error: {problem}");
+            return Ok(ExitCode::FAILURE);
+        }
+    };
     // `process:` groups: this process becomes their supervisor.
-    if graph.is_multi_process() {
+    if graph.is_multi_process() && record.is_none() {
         let domain = cellflow_engine::shm::ShmDomain::default();
         let options =
             crate::supervise::SupervisedRun { grace_period: args.grace_period, json, log_level: args.log_level };
         return crate::supervise::run_supervised(&args.file, &args.overrides, &graph, options, domain);
     }
+    let settings = RunSettings {
+        file: &args.file,
+        text: std::fs::read_to_string(&args.file).unwrap_or_default(),
+        overrides: &args.overrides,
+        log_format: args.log_format,
+        log_level: args.log_level,
+        grace_period: args.grace_period,
+        record,
+    };
+    execute(&graph, &registry, settings)
+}
 
+/// Runs a checked graph in this process and watches it; records it when `settings.record` says.
+pub fn execute(graph: &Graph, registry: &Registry, settings: RunSettings<'_>) -> anyhow::Result<ExitCode> {
+    let json = settings.log_format == LogFormat::Json;
     let (event_tx, event_rx) = crossbeam_channel::unbounded::<Event>();
-    let started = Executor::new(&graph, &registry)
-        .grace_period(args.grace_period)
-        .on_event(move |event| {
-            let _ = event_tx.send(event.clone());
-        })
-        .start();
-    let running = match started {
+    let mut executor = Executor::new(graph, registry).grace_period(settings.grace_period).on_event(move |event| {
+        let _ = event_tx.send(event.clone());
+    });
+    let mut recorder = None;
+    if let Some(spec) = &settings.record {
+        let (started, wired) =
+            crate::record::start(spec, graph, settings.file, &settings.text, settings.overrides, executor)?;
+        recorder = Some(started);
+        executor = wired;
+    }
+    let running = match executor.start() {
         Ok(running) => running,
         Err(err) => {
-            eprintln!("error: graph `{}` ({}) cannot start:\n{err}", graph.name, args.file.display());
+            eprintln!("error: graph `{}` ({}) cannot start:\n{err}", graph.name, settings.file.display());
             if json {
                 json_log::start_failed(&graph.name, &err);
             }
@@ -156,23 +200,45 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         })
         .context("cannot start the thread that waits for the graph")?;
 
+    let level = settings.log_level.level();
     let mut observer: Box<dyn RunObserver> = if json {
-        Box::new(json_log::JsonLog::new(args.log_level.level()))
+        Box::new(json_log::JsonLog::new(level))
     } else {
-        Box::new(status_view::StatusView::new(&stats.snapshot(), io::stderr().is_terminal(), args.log_level.level()))
+        Box::new(status_view::StatusView::new(&stats.snapshot(), io::stderr().is_terminal(), level))
+    };
+    let seen = |observer: &mut Box<dyn RunObserver>, event: &Event| {
+        if let (Some(recorder), Event::Log { node, level, text }) = (&recorder, event) {
+            recorder.log(node, crate::record::log_level(*level), text);
+        }
+        observer.event(event);
     };
     loop {
         crossbeam_channel::select! {
-            recv(event_rx) -> event => if let Ok(event) = event { observer.event(&event) },
+            recv(event_rx) -> event => if let Ok(event) = event { seen(&mut observer, &event) },
             recv(done_rx) -> _ => break,
-            default(REFRESH) => observer.refresh(&stats.snapshot()),
+            default(REFRESH) => {
+                observer.refresh(&stats.snapshot());
+                if let Some(recorder) = &recorder {
+                    observer.recording(&recorder.stats(), false);
+                }
+            }
         }
     }
     let report = waiter.join().map_err(|_| anyhow::anyhow!("the graph's supervisor thread panicked"))?;
     while let Ok(event) = event_rx.try_recv() {
-        observer.event(&event);
+        seen(&mut observer, &event);
     }
+    let recorded = recorder.map(|recorder| recorder.finish());
     observer.finish(&report);
+    if let Some(recorded) = recorded {
+        match recorded {
+            Ok(stats) => observer.recording(&stats, true),
+            Err(err) => {
+                eprintln!("error: the recording is incomplete: {err}");
+                return Ok(ExitCode::FAILURE);
+            }
+        }
+    }
     Ok(match report.outcome {
         Outcome::Completed | Outcome::Stopped => ExitCode::SUCCESS,
         Outcome::Failed { .. } => ExitCode::FAILURE,

@@ -1,4 +1,5 @@
 //! One file per operator: `op: io/NAME` is `ops/NAME.rs` (`-` as `_`).
 
+pub mod mcap_replay;
 pub mod read_ply;
 pub mod write_files;

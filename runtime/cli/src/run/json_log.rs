@@ -42,6 +42,16 @@ impl RunObserver for JsonLog {
 
     fn refresh(&mut self, _snapshot: &GraphSnapshot) {}
 
+    fn recording(&mut self, stats: &cellflow_recording::RecorderStats, closed: bool) {
+        if closed {
+            let mut value = crate::record::stats_json(stats);
+            if let Value::Object(fields) = &mut value {
+                fields.insert("t".into(), json!(self.started.elapsed().as_secs_f64()));
+            }
+            write_line(&value);
+        }
+    }
+
     fn finish(&mut self, report: &RunReport) {
         let mut value = serde_json::to_value(report).unwrap_or_else(|e| json!({ "error": e.to_string() }));
         if let Value::Object(fields) = &mut value {

@@ -23,6 +23,8 @@ pub struct StatusView {
 struct LiveBars {
     multi: MultiProgress,
     bars: Vec<ProgressBar>,
+    /// The recorder's line, once it has reported.
+    recorder: Option<ProgressBar>,
     /// Whether each bar has switched to the progress-bar style.
     with_progress: Vec<bool>,
 }
@@ -43,7 +45,7 @@ impl StatusView {
                 })
                 .collect::<Vec<_>>();
             let with_progress = vec![false; bars.len()];
-            LiveBars { multi, bars, with_progress }
+            LiveBars { multi, bars, with_progress, recorder: None }
         });
         StatusView { live, previous: first.clone(), min_level }
     }
@@ -150,9 +152,32 @@ impl RunObserver for StatusView {
         self.previous = snapshot.clone();
     }
 
+    fn recording(&mut self, stats: &cellflow_recording::RecorderStats, closed: bool) {
+        if closed {
+            eprintln!("{}", crate::record::summary_line(stats));
+            return;
+        }
+        if let Some(live) = &mut self.live {
+            let bar = live.recorder.get_or_insert_with(|| {
+                let bar = live.multi.add(ProgressBar::new_spinner());
+                bar.set_style(line_style());
+                bar.set_prefix("record");
+                bar
+            });
+            let rate = stats.bytes as f64 / 1e6 / stats.elapsed.as_secs_f64().max(1e-3);
+            bar.set_message(format!(
+                "{}  {} msgs  {:.1} MB  {rate:.1} MB/s  drops {}",
+                stats.path.display(),
+                stats.written(),
+                stats.bytes as f64 / 1e6,
+                stats.dropped()
+            ));
+        }
+    }
+
     fn finish(&mut self, report: &RunReport) {
         if let Some(live) = self.live.take() {
-            for bar in &live.bars {
+            for bar in live.bars.iter().chain(&live.recorder) {
                 bar.finish_and_clear();
             }
             let _ = live.multi.clear();
