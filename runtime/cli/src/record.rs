@@ -23,8 +23,14 @@ pub struct RecordArgs {
     #[arg(long, value_name = "OUT.mcap")]
     pub record: Option<PathBuf>,
     /// The outputs to record, `NODE.OUTPUT` with `*` globs, comma-separated (default: the
-    /// graph's `record: topics`, else all).
-    #[arg(long, value_name = "TOPICS", value_delimiter = ',', requires = "record")]
+    /// graph's `record: topics`, else all). `cellflow run` also takes it as `--topics`.
+    #[arg(
+        long = "record-topics",
+        id = "record_topics",
+        value_name = "TOPICS",
+        value_delimiter = ',',
+        requires = "record"
+    )]
     pub topics: Vec<String>,
     /// Chunk compression: zstd, lz4 or none (default: the graph's, else zstd).
     #[arg(long, value_name = "zstd|lz4|none", requires = "record")]

@@ -53,6 +53,9 @@ pub struct RunArgs {
     grace_period: Duration,
     #[command(flatten)]
     record: crate::record::RecordArgs,
+    /// The outputs `--record` records, `NODE.OUTPUT` with `*` globs, comma-separated.
+    #[arg(long, value_name = "TOPICS", value_delimiter = ',', requires = "record")]
+    topics: Vec<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -125,7 +128,9 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::FAILURE);
         }
     };
-    let record = match crate::record::plan(&graph, &args.record) {
+    let mut record_args = args.record.clone();
+    record_args.topics.extend(args.topics.iter().cloned());
+    let record = match crate::record::plan(&graph, &record_args) {
         Ok(record) => record,
         Err(problem) => {
             eprintln!("error: {problem}");
