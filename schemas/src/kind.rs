@@ -20,6 +20,10 @@ pub mod type_names {
     pub const ROBOT_STATE: &str = "cellflow/RobotState";
     /// Structured schema of [`crate::GeometricElementsMsg`].
     pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
+    /// Numbered marks over an image, for a planner ([`crate::MarkSet`]).
+    pub const MARK_SET: &str = "cellflow/MarkSet";
+    /// Structured schema of [`crate::SemanticMap`].
+    pub const SEMANTIC_MAP: &str = "cellflow/SemanticMap";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
@@ -36,10 +40,11 @@ pub enum MessageKind {
     Tick,
     Structured,
     Mesh,
+    MarkSet,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 9] = [
+    pub const ALL: [MessageKind; 10] = [
         MessageKind::Image,
         MessageKind::CameraInfo,
         MessageKind::RgbdFrame,
@@ -49,6 +54,7 @@ impl MessageKind {
         MessageKind::Tick,
         MessageKind::Structured,
         MessageKind::Mesh,
+        MessageKind::MarkSet,
     ];
 
     pub fn type_name(self) -> &'static str {
@@ -62,6 +68,7 @@ impl MessageKind {
             MessageKind::Tick => type_names::TICK,
             MessageKind::Structured => type_names::STRUCTURED,
             MessageKind::Mesh => type_names::MESH,
+            MessageKind::MarkSet => type_names::MARK_SET,
         }
     }
 
@@ -81,6 +88,7 @@ impl MessageKind {
             MessageKind::Tick => 7,
             MessageKind::Structured => 8,
             MessageKind::Mesh => 9,
+            MessageKind::MarkSet => 10,
         }
     }
 
