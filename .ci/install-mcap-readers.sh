@@ -3,7 +3,7 @@
 #   mcap + mcap-protobuf-support (the Python reference reader, decodes Foxglove protobuf),
 #   rerun-sdk (Rerun's MCAP importer, run headless).
 # The venv is target/mcap-readers-venv unless CELLFLOW_MCAP_VENV names another folder; the
-# tests find its python there (cellflow-tests: tests/recording_readers.rs).
+# tests find its python there (runtime/cli/tests/recording.rs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv="${CELLFLOW_MCAP_VENV:-target/mcap-readers-venv}"

@@ -30,6 +30,14 @@
 # To build the map from the ground-truth poses instead (no fragments node, tsdf.frame:
 # camera.rgbd), see tests/graphs/ok/ch4_ground_truth_poses.yaml.
 graph: ch4-reconstruction
+# Recording, off by default: uncomment to write these outputs to an MCAP file that Foxglove,
+# Rerun and `cellflow replay` open (`cellflow run FILE --record OUT.mcap` does it without editing;
+# docs/decisions.md, "Recording: ...").
+# record:
+#   path: ../out/ch4_reconstruction/run.mcap
+#   topics: [camera.rgbd, fragments.frame, fragments.pose, tsdf.mesh, mesh.mesh, obstacles.image]
+#   compression: zstd          # zstd | lz4 | none
+#   encoding: both             # native (exact replay) | foxglove (viewers) | both
 nodes:
   camera:
     op: camera/replay
