@@ -30,9 +30,11 @@ fn frames() -> Vec<MessageBuf> {
     (0..8u32)
         .map(|i| {
             // A gradient with per-frame noise-like texture: compresses like a real scene, not like zeros.
-            let colour: Vec<u8> = (0..w * h * 3).map(|p| ((p / 3 % w + p / (3 * w) + i * 7) ^ (p * 2654435761 >> 24)) as u8).collect();
-            let depth: Vec<u8> =
-                (0..w * h).flat_map(|p| (800 + (p % w) as u16 + ((p * 40503 >> 20) & 7) as u16).to_le_bytes()).collect();
+            let colour: Vec<u8> =
+                (0..w * h * 3).map(|p| ((p / 3 % w + p / (3 * w) + i * 7) ^ (p * 2654435761 >> 24)) as u8).collect();
+            let depth: Vec<u8> = (0..w * h)
+                .flat_map(|p| (800 + (p % w) as u16 + ((p * 40503 >> 20) & 7) as u16).to_le_bytes())
+                .collect();
             RgbdFrame::new(k, Encoding::Rgb8, Encoding::Depth16, 1000.0)
                 .index(i as u64)
                 .frame_id("camera")

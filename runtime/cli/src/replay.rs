@@ -15,7 +15,7 @@ use cellflow_api::{ParamValue, Registry};
 use cellflow_engine::loader::{GraphSource, load_graph};
 use cellflow_engine::model::{Deployment, ErrorPolicy, Graph, InputSource, Node, NodeOutput};
 use cellflow_engine::overrides::Override;
-use cellflow_recording::{META_GRAPH, ReadMode, RecordingFile, native};
+use cellflow_recording::{META_GRAPH, META_OVERRIDES, REDACTED, ReadMode, RecordingFile, native};
 
 use crate::run::{LogFormat, LogLevelArg, RunSettings};
 
@@ -85,19 +85,31 @@ pub fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
 fn prepare(args: &ReplayArgs, registry: &Registry) -> Result<(Graph, GraphSource), String> {
     let file = RecordingFile::open(&args.file).map_err(|e| e.to_string())?;
     let info = file.info(ReadMode::UpToTruncation).map_err(|e| e.to_string())?;
+    // The recorded run's own `--set` overrides come first, so that the replay rebuilds the graph
+    // the run had; the replay's overrides apply on top. Redacted (secret) values are not replayed.
+    let mut overrides = Vec::new();
     let source = match &args.graph {
         Some(path) => GraphSource::read(path).map_err(|e| format!("{}: {e}", path.display()))?,
         None => {
             let meta = info.metadata(META_GRAPH).ok_or_else(|| {
                 format!("{}: the file does not say which graph it was recorded from; name one", args.file.display())
             })?;
+            for (_, argument) in info.metadata(META_OVERRIDES).into_iter().flatten() {
+                if argument.ends_with(REDACTED) {
+                    continue;
+                }
+                let recorded = Override::parse(argument)
+                    .map_err(|e| format!("{}: recorded override `{argument}`: {e}", args.file.display()))?;
+                overrides.push(recorded);
+            }
             GraphSource {
                 path: PathBuf::from(meta.get("path").cloned().unwrap_or_default()),
                 text: meta.get("text").cloned().unwrap_or_default(),
             }
         }
     };
-    let mut graph = load_graph(&source, registry, &args.overrides)
+    overrides.extend(args.overrides.iter().cloned());
+    let mut graph = load_graph(&source, registry, &overrides)
         .map_err(|d| format!("the graph does not load:\n{}", d.render_short()))?;
     // Recording the replay is asked for on the command line, not by the graph's own `record:`.
     graph.record = None;

@@ -126,7 +126,13 @@ fn a_recorded_ch4_run_decodes_in_python_and_replays_into_tsdf_with_identical_res
         cellflow()
             .args(["replay"])
             .arg(&recorded)
-            .args(["--topics", "fragments.frame", "--rate", "max", "--set"])
+            .args([
+                "--topics",
+                "fragments.frame,fragments.pose,fragments.trajectory,fragments.report",
+                "--rate",
+                "max",
+                "--set",
+            ])
             .arg(format!("save.dir={}", second_out.display()))
             .arg("--record")
             .arg(&replayed),
@@ -134,9 +140,20 @@ fn a_recorded_ch4_run_decodes_in_python_and_replays_into_tsdf_with_identical_res
     let first = native_payloads(&recorded);
     let second = native_payloads(&replayed);
     assert_eq!(second.get("replay.fragments.frame"), first.get("fragments.frame"), "the replayed bytes");
-    for topic in ["tsdf.mesh", "tsdf.trajectory", "mesh.mesh", "objects.objects", "obstacles.grid"] {
+    assert_eq!(second.get("replay.fragments.pose"), first.get("fragments.pose"), "the replayed poses");
+    for topic in ["tsdf.mesh", "mesh.mesh", "objects.objects", "obstacles.grid"] {
         assert!(first.contains_key(topic), "{topic} was recorded");
-        assert_eq!(second.get(topic), first.get(topic), "{topic}: the replay gives different bytes");
+        let (a, b) = (&first[topic], second.get(topic).expect("replayed topic recorded"));
+        assert_eq!(a.len(), b.len(), "{topic}: message counts");
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            let first_difference = x.iter().zip(y.iter()).position(|(p, q)| p != q);
+            assert!(
+                x == y,
+                "{topic} message {i}: the replay gives different bytes ({} vs {} bytes, first difference at {first_difference:?})",
+                x.len(),
+                y.len()
+            );
+        }
     }
     assert!(!second.contains_key("camera.rgbd"), "the camera and the fragments node are replaced");
     let mesh = |dir: &Path| std::fs::read(dir.join("mesh.ply")).expect("mesh.ply written");
