@@ -294,8 +294,10 @@ fn graph_text(op: &OperatorSpec, params: &[(&str, String)]) -> String {
     let params: Vec<String> = params.iter().map(|(name, value)| format!("{name}: {value}")).collect();
     let inputs: Vec<String> =
         op.inputs.iter().filter(|p| p.required).map(|p| format!("{}: feed.out", p.name)).collect();
+    // An operator whose outputs the graph names (`io/mcap-replay`) gets one.
+    let outputs = if op.variadic_outputs { "    outputs: { out: cellflow/Tick }\n" } else { "" };
     format!(
-        "graph: sweep\nnodes:\n  feed: {{ op: sweep/any-source }}\n  node:\n    op: {}\n    params: {{ {} }}\n    inputs: {{ {} }}\n",
+        "graph: sweep\nnodes:\n  feed: {{ op: sweep/any-source }}\n  node:\n    op: {}\n    params: {{ {} }}\n    inputs: {{ {} }}\n{outputs}",
         op.name,
         params.join(", "),
         inputs.join(", ")
