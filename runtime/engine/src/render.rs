@@ -139,6 +139,7 @@ mod tests {
                     vec![],
                 ),
             ],
+            record: None,
         }
     }
 
