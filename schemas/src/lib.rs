@@ -16,13 +16,15 @@
 //! Every type has a stable name (`cellflow/Image`, ...) that graph files and port specs use.
 //!
 //! Messages that more than one operator family reads live here too, whatever their wire kind:
-//! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/RobotState` and
-//! `cellflow/GeometricElements`, the numbered marks of a marked image (`cellflow/MarkSet`), with their decoded values where families share them
+//! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/CheckedTrajectory`,
+//! `cellflow/RobotState` and `cellflow/GeometricElements`, the numbered marks of a marked image
+//! (`cellflow/MarkSet`), with their decoded values where families share them
 //! ([`Trajectory`]) and the checked field readers they decode with ([`fields`]).
 
 pub mod affordance;
 mod buffer;
 mod camera_info;
+mod checked_trajectory;
 mod clock;
 mod encoded_image;
 pub mod fields;
@@ -47,6 +49,9 @@ mod wire;
 pub use affordance::AffordanceLabel;
 pub use buffer::{HeapBuffer, MessageBuf, Storage};
 pub use camera_info::{CameraInfo, CameraInfoView, Distortion, Intrinsics};
+pub use checked_trajectory::{
+    CheckedLimits, CheckedStart, CheckedTrajectory, CheckedTrajectoryMsg, JointSample, StartSource,
+};
 pub use clock::monotonic_ns;
 pub use encoded_image::{EncodedImage, EncodedImageView, ImageFormat};
 pub use fields::{FieldError, PoseMsg};
@@ -68,4 +73,6 @@ pub use structured::{Structured, StructuredView};
 pub use text::{Text, TextView};
 pub use tick::{Tick, TickView};
 pub use trajectory::{Trajectory, TrajectoryMsg, Waypoint, WaypointMsg};
+/// The wire version this build writes and reads (recordings name it on every native channel).
+pub use wire::VERSION as WIRE_VERSION;
 pub use wire::{Envelope, MessageLayout, RawMessage, SectionRef, WireError};

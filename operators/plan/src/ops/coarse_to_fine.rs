@@ -153,7 +153,8 @@ impl CoarseToFinePlanner {
                 let fine = self.fine.iter().map(|(id, view)| (*id, view.marks.clone())).collect();
                 let labels = self.fine.iter().filter_map(|(id, view)| Some((*id, view.labels.clone()?))).collect();
                 let plan = offline.plan_with_labels(&self.task, &global.marks, &fine, &labels);
-                let trace = PlannerTrace { elapsed_ms: started.elapsed().as_secs_f64() * 1e3, ..PlannerTrace::default() };
+                let trace =
+                    PlannerTrace { elapsed_ms: started.elapsed().as_secs_f64() * 1e3, ..PlannerTrace::default() };
                 PlannerRun { plan, trace }
             }
         };

@@ -18,8 +18,8 @@
 //! A local camera's view has no class map and its marks no classes.
 
 use cellflow_api::schemas::{
-    Encoding, Image, ImageView, MarkSet, MarkSetView, MaskSetBuilder, MaskSetView, MessageBuf, ViewSource, ViewTransform,
-    type_names,
+    Encoding, Image, ImageView, MarkSet, MarkSetView, MaskSetBuilder, MaskSetView, MessageBuf, ViewSource,
+    ViewTransform, type_names,
 };
 use cellflow_api::{
     InitContext, Input, ListLen, LogLevel, Operator, OperatorError, OperatorKind, OperatorSpec, Outputs, ParamSpec,

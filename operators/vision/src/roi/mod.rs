@@ -86,7 +86,14 @@ pub fn resample(image: &ColourImage, crop: [u32; 4], view_w: u32, view_h: u32, f
 
 /// A per-pixel label map (classes, instances) of a `width`×`height` image, cropped and resampled
 /// like [`resample`] but by the nearest pixel: labels are not blended.
-pub fn resample_labels(labels: &[u16], width: usize, height: usize, crop: [u32; 4], view_w: u32, view_h: u32) -> Vec<u16> {
+pub fn resample_labels(
+    labels: &[u16],
+    width: usize,
+    height: usize,
+    crop: [u32; 4],
+    view_w: u32,
+    view_h: u32,
+) -> Vec<u16> {
     let [cx, cy, cx1, cy1] = crop.map(f64::from);
     let (sx, sy) = ((cx1 - cx) / view_w as f64, (cy1 - cy) / view_h as f64);
     let clampf = |v: f64, hi: usize| v.clamp(0.0, (hi.max(1) - 1) as f64);
