@@ -14,13 +14,15 @@
 # vision/lseg, which is not built yet: with LSeg, wire its class map to marks.classes and
 # roi.classes instead.
 #
-# Offline by default: with no endpoint and no cassette the planner node plans with the OFFLINE
-# planner (deterministic word matching, no reasoning; the plan says so). Other ways to run it:
+# Offline by default: with no endpoint and no cassette the `planner` node plans with the OFFLINE
+# planner (plan/offline's deterministic word matching of the task against mark classes, no
+# reasoning; the plan's `planner` field and the log say "offline"). No cassette is bundled. Other
+# ways to run it:
 #   cellflow run graphs/ch3_task_planning.yaml                                   # offline planner
-#   cellflow run graphs/ch3_task_planning.yaml --set planner.cassette=cassettes/ch3_task_planning.jsonl
-#       # replays the bundled cassette, whose replies are HAND-WRITTEN (no model was reachable)
 #   cellflow run graphs/ch3_task_planning.yaml --set planner.endpoint=URL --set planner.model=NAME \
 #       --set planner.api_key_env=OPENAI_API_KEY                                 # a live model
+#   ... --set planner.mode=record --set planner.cassette=ch3.jsonl               # live, recorded
+#   cellflow run graphs/ch3_task_planning.yaml --set planner.cassette=ch3.jsonl  # replayed, no network
 #
 # `save` writes under <repo>/out/ch3_task_planning/ (NNNNNN = 000000, ...):
 #   global_marked/, global_marks/   the marked global view (PNG) and its inventory (JSON)
@@ -75,6 +77,11 @@ nodes:
     params:
       task: "Navigate the AGV to the loading zone and load gear pump base materials; the robot arm then picks a gear pump base for the assembly."
       constraints: [safety_clearance, precision_alignment, load_capacity_verification]
+      # Empty endpoint and no cassette: the offline planner. The key is never written here, only
+      # the name of the environment variable that holds it.
+      endpoint: ""
+      model: ""
+      api_key_env: ""
   save:
     op: io/write-files
     inputs:
