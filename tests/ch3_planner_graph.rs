@@ -358,8 +358,10 @@ fn scripted_planner(bad_target: Option<u32>) -> ScriptedServer {
                     {"robot": "manipulation", "task": "picking", "instruction": "pick a gear pump base", "roi_id": arm}],
                 "roi_ids": [agv, arm]}));
         }
+        // The command this fine prompt is about (the summary before it names every command).
+        let command = prompt.lines().find_map(|l| l.strip_prefix("Command: ")).unwrap_or("");
         let (action, class) =
-            if prompt.contains("pick a gear pump base") { ("pick", "gear pump base") } else { ("navigate", "agv") };
+            if command.contains("pick a gear pump base") { ("pick", "gear pump base") } else { ("navigate", "agv") };
         let target = bad_target.unwrap_or_else(|| first(class).or(marks.first().map(|m| m.0)).unwrap_or(1));
         Scripted::content_json(&json!({"action": action, "target_mark_id": target,
             "parameters": {"resources": [], "destination_mark_id": null, "note": "scripted"}}))
