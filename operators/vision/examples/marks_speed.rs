@@ -214,6 +214,28 @@ fn run() -> Result<(), String> {
     }
     let (median, _, _) = stats(ms);
     println!("segment {w}x{h} all six levels in one pass: median {median:.1} ms ({:.1} ms per level)", median / 6.0);
+    // One frame as the ch3 graphs process it: segment at level 4, then mark that level (masks
+    // from the label image, eqs. 3.15-3.18 on the 640x480 view).
+    let mut ms = Vec::new();
+    let mut marks = 0;
+    for _ in 0..SEGMENT_RUNS {
+        let started = Instant::now();
+        let hierarchy = segment(&image, &params, &[4]).map_err(|e| e.to_string())?;
+        let mut builder = MaskSetBuilder::new(w as u32, h as u32);
+        cellflow_vision::segmentation::postprocess::level_masks(&hierarchy.levels[0], &mut builder)
+            .map_err(|e| e.to_string())?;
+        let msg = builder.build().map_err(|e| e.to_string())?;
+        let masks = MaskSetView::parse(&msg).map_err(|e| e.to_string())?;
+        let mut pixels = rgb.clone();
+        let rendered =
+            renderer.render(&mut pixels, w, h, &masks, &[], &RenderOptions::default()).map_err(|e| e.to_string())?;
+        ms.push(started.elapsed().as_secs_f64() * 1e3);
+        marks = rendered.marks.len();
+    }
+    let (median, p10, p90) = stats(ms);
+    println!(
+        "one frame {w}x{h}, segment level 4 + marks: median {median:.1} ms (p10 {p10:.1}, p90 {p90:.1}), {marks} marks"
+    );
     let load_after = load_average();
     println!("load average (1, 5, 15 min) before {load_before}, after {load_after}; {cores} cores");
     if let Some(path) = write {

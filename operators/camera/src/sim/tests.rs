@@ -237,12 +237,19 @@ fn instances_and_parts_name_the_hit_and_default_off() {
     let path = dir.path().join("small.yaml");
     std::fs::write(&path, SMALL).unwrap();
     let spec = SimCamera::spec();
-    for (instances, outputs) in [(false, 1), (true, 3)] {
+    for (instances, outputs) in [(false, 1), (true, 4)] {
         let params = spec.default_params().with("scene", path.to_str().unwrap()).with("ground_truth", instances);
         let mut op = SimCamera::new(&params, &cellflow_api::InitContext::new("cam")).unwrap();
         let mut rec = cellflow_api::harness::RecordingEmitter::default();
         op.poll_source(&mut rec.outputs(&spec)).unwrap();
         assert_eq!(rec.sent.len(), outputs);
+        if instances {
+            // `classes` carries the class per pixel, as the RGB-D frame's labels do.
+            let classes = spec.outputs.iter().position(|p| p.name == "classes").unwrap();
+            let (_, msg) = rec.sent.iter().find(|(port, _)| *port == classes).expect("classes sent");
+            let view = cellflow_api::schemas::ImageView::parse(msg).unwrap();
+            assert_eq!(view.image.label16().unwrap(), frame.labels.as_slice());
+        }
     }
 }
 
