@@ -202,7 +202,7 @@ fn first_json(dir: &Path) -> Option<Value> {
     paths.iter().find(|p| p.extension().is_some_and(|e| e == "json")).and_then(|p| read_json(p))
 }
 
-fn run_graph(out: &Path, overrides: &[String]) -> Result<(), String> {
+fn run_graph(overrides: &[String]) -> Result<(), String> {
     let registry = builtin_registry();
     let source = GraphSource::read(repo_root().join("graphs/ch3_task_planning.yaml")).map_err(|e| e.to_string())?;
     let overrides: Vec<Override> =
@@ -331,7 +331,8 @@ fn main() {
             let constraints = format!("[{}]", scenario.constraints.join(", "));
             let mut overrides = vec![
                 format!("save.dir={}", out.display()),
-                format!("planner.task={}", scenario.task),
+                // Quoted: a task with a colon would read as a YAML mapping.
+                format!("planner.task={}", serde_json::to_string(scenario.task).expect("a string")),
                 format!("planner.constraints={constraints}"),
             ];
             if uses_model {
@@ -347,7 +348,7 @@ fn main() {
                     }
                 }
             }
-            let line = match run_graph(&out, &overrides) {
+            let line = match run_graph(&overrides) {
                 Ok(()) => score(&out, scenario, &names, uses_model, &mut row),
                 Err(e) => {
                     row.scenarios += 1;
