@@ -57,8 +57,16 @@ fn decode(rec: &RecordingEmitter, port: usize) -> Vec<Plan> {
 
 #[test]
 fn the_planner_node_without_an_endpoint_uses_the_offline_planner_and_says_so() {
+    // The offline planner sends no images: a raw prompting mode changes nothing for it, and it
+    // still plans from the marked ports (the raw ones are not wired here).
+    for prompting in ["marked-cot", "raw-decision"] {
+        offline_planner_node(prompting);
+    }
+}
+
+fn offline_planner_node(prompting: &str) {
     let spec = CoarseToFinePlanner::spec();
-    let params = spec.default_params().with("task", TASK);
+    let params = spec.default_params().with("task", TASK).with("prompting", prompting);
     let mut node = CoarseToFinePlanner::new(&params, &InitContext::new("planner")).map_err(|e| e.to_string()).unwrap();
     let mut rec = RecordingEmitter::default();
     let (global, fine) = views();

@@ -106,9 +106,12 @@ impl CoarseToFinePlanner {
         Ok(())
     }
 
-    /// The ports whose images the model sees: the marked ones, or the raw ones.
+    /// The ports whose images the model sees: the marked ones, or the raw ones. The offline
+    /// planner sends no images and ignores `prompting`: it keeps the marked ports, which are
+    /// always wired (the raw ones may not be).
     fn image_ports(&self) -> (&'static str, &'static str) {
-        if self.prompting.marked() { ("global_image", "fine_image") } else { ("global_raw", "fine_raw") }
+        let raw = !self.prompting.marked() && matches!(self.planner, Planner::Model(_));
+        if raw { ("global_raw", "fine_raw") } else { ("global_image", "fine_image") }
     }
 
     fn run(&mut self, out: &mut Outputs<'_>) -> Result<(), OperatorError> {
