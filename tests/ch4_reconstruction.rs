@@ -5,7 +5,9 @@
 //!   against `groundtruth.txt` (no alignment: the anchor puts both in one frame) and Chamfer
 //!   accuracy / completeness against the true scene (`scene_mesh.ply`'s surfaces, evaluated
 //!   exactly from `graphs/scenes/cell.yaml`) within stated bounds — a prefix in the default
-//!   (debug) run, the whole sequence at the graph's 3/512 m voxels under `--ignored`;
+//!   (debug) run, the whole sequence at the graph's 3/512 m voxels under `--ignored`, against
+//!   README.md's own figures (ATE, Chamfer, all objects found), also on the `cellflow` binary's
+//!   output folder when `.ci/run` names it;
 //! - with ground-truth poses (`tests/graphs/ok/ch4_ground_truth_poses.yaml`) on a small cell
 //!   this test writes: every output file is there (no trajectory: the poses are the sequence's), the mesh lies within millimetres of the true
 //!   surfaces, objects.json names the scene's objects inside their true boxes (the two chairs
@@ -171,6 +173,39 @@ fn chamfer_terms(
     (vertices, mean_accuracy, mean_completeness)
 }
 
+/// objects.json names every object of the scene, each instance's centre inside its true box
+/// (5 cm margin in x and y), the two chairs as two instances (one in each chair's box), and
+/// nothing of the floor or walls; returns how many objects it lists.
+fn check_objects(scene: &Scene, out: &Path) -> usize {
+    let objects: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("objects.json")).unwrap()).unwrap();
+    let objects = objects["objects"].as_array().unwrap();
+    let inside = |o: &serde_json::Value, name: &str| {
+        let truth = scene.objects.iter().find(|t| t.name == name).unwrap();
+        let c = &o["centre"];
+        (0..2).all(|i| {
+            let x = c[i].as_f64().unwrap();
+            x > truth.min[i] - 0.05 && x < truth.max[i] + 0.05
+        })
+    };
+    for (class, names) in [
+        ("workstation", &["workstation"][..]),
+        ("shelf", &["shelf"]),
+        ("cabinet", &["cabinet"]),
+        ("table", &["table"]),
+        ("agv", &["agv"]),
+        ("chair", &["chair_1", "chair_2"]),
+    ] {
+        let found: Vec<&serde_json::Value> = objects.iter().filter(|o| o["class"] == class).collect();
+        assert_eq!(found.len(), names.len(), "{class}: {found:?}");
+        for name in names {
+            assert!(found.iter().any(|o| inside(o, name)), "{name}: no {class} instance inside its box: {found:?}");
+        }
+    }
+    assert!(objects.iter().all(|o| o["class"] != "floor" && o["class"] != "wall"));
+    objects.len()
+}
+
 #[test]
 fn ch4_with_ground_truth_poses_maps_a_simulated_cell() {
     let scene = Scene::load(&repo_root().join("graphs/scenes/cell.yaml")).unwrap().with_image_size(160, 120);
@@ -207,34 +242,7 @@ fn ch4_with_ground_truth_poses_maps_a_simulated_cell() {
     assert!(mean_accuracy < 0.006, "accuracy {mean_accuracy} m");
     assert!(mean_completeness < 0.011, "completeness {mean_completeness} m");
 
-    // Objects: every object named, its centre inside its true box (5 cm margin in x and y),
-    // and the two chairs two instances, one in each chair's box.
-    let objects: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("objects.json")).unwrap()).unwrap();
-    let objects = objects["objects"].as_array().unwrap();
-    let inside = |o: &serde_json::Value, name: &str| {
-        let truth = scene.objects.iter().find(|t| t.name == name).unwrap();
-        let c = &o["centre"];
-        (0..2).all(|i| {
-            let x = c[i].as_f64().unwrap();
-            x > truth.min[i] - 0.05 && x < truth.max[i] + 0.05
-        })
-    };
-    for (class, names) in [
-        ("workstation", &["workstation"][..]),
-        ("shelf", &["shelf"]),
-        ("cabinet", &["cabinet"]),
-        ("table", &["table"]),
-        ("agv", &["agv"]),
-        ("chair", &["chair_1", "chair_2"]),
-    ] {
-        let found: Vec<&serde_json::Value> = objects.iter().filter(|o| o["class"] == class).collect();
-        assert_eq!(found.len(), names.len(), "{class}: {found:?}");
-        for name in names {
-            assert!(found.iter().any(|o| inside(o, name)), "{name}: no {class} instance inside its box: {found:?}");
-        }
-    }
-    assert!(objects.iter().all(|o| o["class"] != "floor" && o["class"] != "wall"));
+    check_objects(&scene, out.path());
 
     // The obstacle map: map_server files, the cabinet's footprint occupied, and every free
     // cell a place where the robot (0.6 m, the graph's default) fits in the true scene.
@@ -303,7 +311,7 @@ fn ch4_with_ground_truth_poses_maps_a_simulated_cell() {
 }
 
 /// Estimated poses on the bundled noisy sequence, measured; bounds = what was measured plus
-/// margin (see `estimated_poses_on_the_bundled_cell`).
+/// margin (see `main_job_meets_the_readme_numbers`).
 struct EstimateBounds {
     frames: usize,
     ate: f64,
@@ -311,20 +319,16 @@ struct EstimateBounds {
     completeness: f64,
 }
 
-fn check_estimated_poses(overrides: &[String], bounds: &EstimateBounds, stride: usize) {
+/// What the estimate in `out` measures against the bundled sequence: (ATE RMSE, accuracy,
+/// completeness) in metres, checked against `bounds`.
+fn check_estimate_in(out: &Path, bounds: &EstimateBounds, stride: usize, what: &str) -> (f64, f64, f64) {
     let scene = bundled_scene();
     let data = repo_root().join("graphs/data/cell_small");
-    let out = tempfile::tempdir().unwrap();
-    let mut all = vec![format!("save.dir={}", out.path().display())];
-    all.extend_from_slice(overrides);
-    let started = Instant::now();
-    run(&main_graph(), &all);
-    let seconds = started.elapsed().as_secs_f64();
-    let (ate, paired) = ate_rmse(&out.path().join("trajectory.txt"), &data.join("groundtruth.txt"));
+    let (ate, paired) = ate_rmse(&out.join("trajectory.txt"), &data.join("groundtruth.txt"));
     assert_eq!(paired, bounds.frames, "trajectory.txt has a pose per frame");
-    let (vertices, accuracy, completeness) = chamfer_terms(&scene, bounds.frames, out.path(), stride, 2.9);
+    let (vertices, accuracy, completeness) = chamfer_terms(&scene, bounds.frames, out, stride, 2.9);
     eprintln!(
-        "estimated poses, {} frames, {} vertices, {seconds:.1} s: ATE RMSE {:.2} mm, accuracy {:.2} mm, completeness {:.2} mm, Chamfer {:.2} mm",
+        "{what}, {} frames, {} vertices: ATE RMSE {:.2} mm, accuracy {:.2} mm, completeness {:.2} mm, Chamfer {:.2} mm",
         bounds.frames,
         vertices.len(),
         ate * 1e3,
@@ -340,6 +344,80 @@ fn check_estimated_poses(overrides: &[String], bounds: &EstimateBounds, stride: 
         completeness * 1e3,
         bounds.completeness * 1e3
     );
+    (ate, accuracy, completeness)
+}
+
+fn check_estimated_poses(overrides: &[String], bounds: &EstimateBounds, stride: usize) {
+    let out = tempfile::tempdir().unwrap();
+    let mut all = vec![format!("save.dir={}", out.path().display())];
+    all.extend_from_slice(overrides);
+    let started = Instant::now();
+    run(&main_graph(), &all);
+    let what = format!("estimated poses ({:.1} s)", started.elapsed().as_secs_f64());
+    check_estimate_in(out.path(), bounds, stride, &what);
+}
+
+/// What README.md says of the main job on the bundled cell ("ATE 4.1 mm, Chamfer ≈ 3.0 mm, all
+/// 7 objects found"), read from README.md itself so that the claim and its test cannot drift.
+struct ReadmeClaims {
+    ate_mm: f64,
+    chamfer_mm: f64,
+    objects: usize,
+}
+
+fn readme_claims() -> ReadmeClaims {
+    let text = std::fs::read_to_string(repo_root().join("README.md")).unwrap();
+    let text = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    let claim = text.split("On the bundled cell: ").nth(1).expect("README.md states the main job's numbers");
+    let number_after = |prefix: &str, suffix: &str| -> f64 {
+        let rest = claim.split(prefix).nth(1).unwrap_or_else(|| panic!("README.md: no `{prefix}` in `{claim}`"));
+        let value = rest.split(suffix).next().unwrap();
+        value.trim().parse().unwrap_or_else(|e| panic!("README.md: `{prefix}{value}{suffix}`: {e}"))
+    };
+    ReadmeClaims {
+        ate_mm: number_after("ATE ", " mm"),
+        chamfer_mm: number_after("Chamfer ≈ ", " mm"),
+        objects: number_after("all ", " objects found") as usize,
+    }
+}
+
+/// How far a measurement may lie from README's figure (it rounds to 0.1 mm; the runs differ a
+/// little between machines: rayon's reductions sum in another order). Two-sided: a README figure
+/// that the code no longer reaches, or beats by far, is out of date either way.
+const README_TOLERANCE_MM: f64 = 0.5;
+
+/// The main job as README.md gives it (`graphs/ch4_reconstruction.yaml` as shipped, whole
+/// sequence, 3/512 m voxels) meets README's numbers: ATE, Chamfer and the object count. With
+/// `CELLFLOW_MAIN_JOB_OUT=DIR` it checks the folder the `cellflow` binary wrote (what `.ci/run`
+/// does after running the main job); otherwise it runs the graph here:
+/// `cargo test --release -p cellflow-tests --test ch4_reconstruction -- --ignored --nocapture`.
+#[test]
+#[ignore = "the whole sequence at 3/512 m voxels: minutes in a debug build; CI runs it optimised (--include-ignored)"]
+fn main_job_meets_the_readme_numbers() {
+    let claims = readme_claims();
+    let here = tempfile::tempdir().unwrap();
+    let (out, what) = match std::env::var_os("CELLFLOW_MAIN_JOB_OUT") {
+        Some(dir) => (std::path::PathBuf::from(dir), "the main job's output (CELLFLOW_MAIN_JOB_OUT)".to_string()),
+        None => {
+            let started = Instant::now();
+            run(&main_graph(), &[format!("save.dir={}", here.path().display())]);
+            (here.path().to_path_buf(), format!("the main job, run here ({:.1} s)", started.elapsed().as_secs_f64()))
+        }
+    };
+    let (ate, accuracy, completeness) = check_estimate_in(&out, &FULL_BOUNDS, 1, &what);
+    let (ate_mm, chamfer_mm) = (ate * 1e3, 0.5 * (accuracy + completeness) * 1e3);
+    assert!(
+        (ate_mm - claims.ate_mm).abs() <= README_TOLERANCE_MM,
+        "ATE {ate_mm:.2} mm; README.md says {} mm",
+        claims.ate_mm
+    );
+    assert!(
+        (chamfer_mm - claims.chamfer_mm).abs() <= README_TOLERANCE_MM,
+        "Chamfer {chamfer_mm:.2} mm; README.md says {} mm",
+        claims.chamfer_mm
+    );
+    let objects = check_objects(&bundled_scene(), &out);
+    assert_eq!(objects, claims.objects, "objects.json lists {objects}; README.md says all {} found", claims.objects);
 }
 
 /// The shipped graph on the first frames of the bundled sequence, sized for a debug build:
@@ -359,18 +437,10 @@ fn estimated_poses_on_a_prefix_of_the_bundled_cell() {
     );
 }
 
-/// The shipped graph as it is on the whole bundled sequence:
-/// `cargo test --release -p cellflow-tests --test ch4_reconstruction -- --ignored --nocapture`.
-#[test]
-#[ignore = "the whole sequence at 3/512 m voxels: minutes in a debug build, use --release"]
-fn estimated_poses_on_the_bundled_cell() {
-    check_estimated_poses(&[], &FULL_BOUNDS, 1);
-}
-
 /// The cell without sensor noise (the clean-sequence check: ground-truth poses,
 /// 3/512 m voxels, 20 frames at 320x240 this test writes): `--ignored` as above.
 #[test]
-#[ignore = "full-resolution run; use --release"]
+#[ignore = "full-resolution run: minutes in a debug build; CI runs it optimised (--include-ignored)"]
 fn clean_cell_at_open3d_voxels() {
     let mut scene = Scene::load(&repo_root().join("graphs/scenes/cell.yaml")).unwrap().with_image_size(320, 240);
     scene.frames = 20;

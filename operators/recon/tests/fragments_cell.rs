@@ -3,19 +3,18 @@
 //! for docs/benchmarks.md, not a unit test:
 //!
 //!   cargo run --release -p cellflow-camera --example sim_to_tum -- graphs/scenes/cell.yaml /tmp/cell300 --size 320x240
-//!   CELLFLOW_TUM=/tmp/cell300 cargo test --release -p cellflow-recon --test fragments_cell -- --ignored --nocapture
+//!   CELLFLOW_TUM=/tmp/cell300 cargo test --release -p cellflow-recon --features timing --test fragments_cell -- --nocapture
 //!
-//! Without `CELLFLOW_TUM` it reads the bundled `graphs/data/cell_small`. Optional
-//! `CELLFLOW_FRAMES_PER_FRAGMENT` (default 100) and `CELLFLOW_GLOBAL` (ransac | fgr).
+//! (the measurement is compiled only with the `timing` feature). Without `CELLFLOW_TUM` it reads
+//! the bundled `graphs/data/cell_small`. Optional `CELLFLOW_FRAMES_PER_FRAGMENT` (default 100) and
+//! `CELLFLOW_GLOBAL` (ransac | fgr). The odometry test below is a correctness test on the
+//! bundled cell; it runs in CI.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
-use cellflow_api::harness::RecordingEmitter;
-use cellflow_api::schemas::{Encoding, PoseView, RgbdFrame};
-use cellflow_api::{InitContext, Input, MessageBuf, Operator};
+use cellflow_api::MessageBuf;
+use cellflow_api::schemas::{Encoding, RgbdFrame};
 use cellflow_formats::tum::{TumOptions, TumSequence};
-use cellflow_recon::ops::fragments::FragmentsOperator;
 use nalgebra::Isometry3;
 
 fn sequence_root() -> PathBuf {
@@ -46,49 +45,62 @@ fn messages() -> (Vec<MessageBuf>, Vec<Isometry3<f64>>) {
     (out.0, out.1)
 }
 
-/// Runs the operator; returns the ATE RMSE (m, translation, no alignment: the first pose is
-/// the ground truth's) and the seconds it took.
-fn run(messages: &[MessageBuf], truth: &[Isometry3<f64>], register: bool) -> (f64, f64) {
-    let spec = FragmentsOperator::spec();
-    let frames: i64 = std::env::var("CELLFLOW_FRAMES_PER_FRAGMENT").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
-    let global = std::env::var("CELLFLOW_GLOBAL").unwrap_or_else(|_| "ransac".into());
-    let params = spec
-        .default_params()
-        .with("frames_per_fragment", frames)
-        .with("register_fragments", register)
-        .with("global_registration", global.as_str());
-    let mut op = FragmentsOperator::new(&params, &InitContext::new("fragments")).expect("operator");
-    let mut rec = RecordingEmitter::default();
-    let start = Instant::now();
-    for m in messages {
-        op.on_input(Input { port: "frame", index: 0, message: m }, &mut rec.outputs(&spec)).expect("input");
-    }
-    op.on_stop(&mut rec.outputs(&spec)).expect("stop");
-    let seconds = start.elapsed().as_secs_f64();
-    for line in rec.log_lines() {
-        eprintln!("  {line}");
-    }
-    let poses: Vec<Isometry3<f64>> = rec.sent_on(1).map(|m| PoseView::parse(m).unwrap().frame_from_child).collect();
-    assert_eq!(poses.len(), truth.len());
-    let sq: f64 =
-        poses.iter().zip(truth).map(|(p, t)| (p.translation.vector - t.translation.vector).norm_squared()).sum();
-    ((sq / poses.len() as f64).sqrt(), seconds)
-}
+/// The measurement (minutes on a whole sequence): compiled only with the `timing` feature.
+#[cfg(feature = "timing")]
+mod measurement {
+    use std::time::Instant;
 
-#[test]
-#[ignore = "a measurement on a whole sequence (minutes); see the module documentation for the command"]
-fn second_stage_ate_against_chaining() {
-    let (messages, truth) = messages();
-    let (chained, t1) = run(&messages, &truth, false);
-    let (registered, t2) = run(&messages, &truth, true);
-    eprintln!(
-        "{} frames of {}: ATE chained {:.1} mm ({t1:.1} s), registered {:.1} mm ({t2:.1} s)",
-        truth.len(),
-        sequence_root().display(),
-        chained * 1e3,
-        registered * 1e3
-    );
-    assert!(registered.is_finite() && chained.is_finite());
+    use cellflow_api::harness::RecordingEmitter;
+    use cellflow_api::schemas::PoseView;
+    use cellflow_api::{InitContext, Input, MessageBuf, Operator};
+    use cellflow_recon::ops::fragments::FragmentsOperator;
+    use nalgebra::Isometry3;
+
+    use super::{messages, sequence_root};
+
+    /// Runs the operator; returns the ATE RMSE (m, translation, no alignment: the first pose is
+    /// the ground truth's) and the seconds it took.
+    fn run(messages: &[MessageBuf], truth: &[Isometry3<f64>], register: bool) -> (f64, f64) {
+        let spec = FragmentsOperator::spec();
+        let frames: i64 = std::env::var("CELLFLOW_FRAMES_PER_FRAGMENT").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
+        let global = std::env::var("CELLFLOW_GLOBAL").unwrap_or_else(|_| "ransac".into());
+        let params = spec
+            .default_params()
+            .with("frames_per_fragment", frames)
+            .with("register_fragments", register)
+            .with("global_registration", global.as_str());
+        let mut op = FragmentsOperator::new(&params, &InitContext::new("fragments")).expect("operator");
+        let mut rec = RecordingEmitter::default();
+        let start = Instant::now();
+        for m in messages {
+            op.on_input(Input { port: "frame", index: 0, message: m }, &mut rec.outputs(&spec)).expect("input");
+        }
+        op.on_stop(&mut rec.outputs(&spec)).expect("stop");
+        let seconds = start.elapsed().as_secs_f64();
+        for line in rec.log_lines() {
+            eprintln!("  {line}");
+        }
+        let poses: Vec<Isometry3<f64>> = rec.sent_on(1).map(|m| PoseView::parse(m).unwrap().frame_from_child).collect();
+        assert_eq!(poses.len(), truth.len());
+        let sq: f64 =
+            poses.iter().zip(truth).map(|(p, t)| (p.translation.vector - t.translation.vector).norm_squared()).sum();
+        ((sq / poses.len() as f64).sqrt(), seconds)
+    }
+
+    #[test]
+    fn second_stage_ate_against_chaining() {
+        let (messages, truth) = messages();
+        let (chained, t1) = run(&messages, &truth, false);
+        let (registered, t2) = run(&messages, &truth, true);
+        eprintln!(
+            "{} frames of {}: ATE chained {:.1} mm ({t1:.1} s), registered {:.1} mm ({t2:.1} s)",
+            truth.len(),
+            sequence_root().display(),
+            chained * 1e3,
+            registered * 1e3
+        );
+        assert!(registered.is_finite() && chained.is_finite());
+    }
 }
 
 /// Frame-to-frame odometry as `build_fragment` runs it (newer → older, the previous pair's

@@ -4,9 +4,17 @@
 //! `moveL`, `servoL`, `servoStop` and `stopScript` (see `tools/ur_rtde_client_test/drive_sim.py`).
 //!
 //! The client's constructors take no ports, so the simulator listens on UR's fixed ports
-//! (30004, 29999, 30003) on 127.0.0.1. The venv lives in Cargo's test temp dir and is reused. The
-//! test is skipped, with a message on stderr, only when pip cannot reach the package registry.
+//! (30004, 29999, 30003) on 127.0.0.1.
+//!
+//! The client comes from a venv with the pinned requirements. `CELLFLOW_UR_RTDE_VENV` names one
+//! (`.ci/run` installs it there before the tests): it must have the client, or the test fails.
+//! Without that variable the test makes its own venv in Cargo's test temp dir with pip (reused
+//! afterwards); when pip fails, for whatever reason, the test fails with pip's output. The one
+//! way to skip it is to say so: `CELLFLOW_SKIP_OPTIONAL=ur_rtde_client` (a comma-separated list
+//! of optional tests), which prints why on the terminal and records the skip for the summary
+//! `.ci/run` prints.
 
+use std::io::Write as _;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -22,55 +30,74 @@ fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
-/// Words pip prints when it cannot reach the index (as opposed to a broken package or venv).
-fn registry_unreachable(pip_output: &str) -> bool {
-    [
-        "Temporary failure in name resolution",
-        "Network is unreachable",
-        "Failed to establish a new connection",
-        "Max retries exceeded",
-        "No matching distribution found for ur-rtde",
-        "Could not find a version that satisfies the requirement ur-rtde",
-        "connection timed out",
-        "ProxyError",
-    ]
-    .iter()
-    .any(|w| pip_output.contains(w))
+/// The name this optional test is skipped by.
+const OPTIONAL_NAME: &str = "ur_rtde_client";
+
+/// Whether `CELLFLOW_SKIP_OPTIONAL` names this test. A skip is printed on the terminal (past the
+/// test harness's capture) and written to `<target>/tmp/optional-skips/`, where `.ci/run` counts
+/// it in its summary.
+fn skipped_by_request() -> bool {
+    let list = std::env::var("CELLFLOW_SKIP_OPTIONAL").unwrap_or_default();
+    if !list.split(',').any(|n| n.trim() == OPTIONAL_NAME) {
+        return false;
+    }
+    let reason = format!("SKIPPED (optional) {OPTIONAL_NAME}: CELLFLOW_SKIP_OPTIONAL names it\n");
+    let _ = std::io::stderr().write_all(reason.as_bytes());
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("optional-skips");
+    std::fs::create_dir_all(&dir).expect("the skip record folder");
+    std::fs::write(dir.join(OPTIONAL_NAME), reason).expect("the skip record");
+    true
 }
 
-/// A venv with ur_rtde installed, or `None` (with the reason printed) when the registry is out
-/// of reach.
-fn venv_python() -> Option<PathBuf> {
+fn importable(python: &Path) -> bool {
+    Command::new(python).args(["-c", "import rtde_control, rtde_receive"]).output().is_ok_and(|o| o.status.success())
+}
+
+/// How to get the client, for failure messages.
+fn remedy() -> String {
+    format!(
+        "install the pinned client (`python3 -m venv DIR && DIR/bin/pip install -r {}`, then set \
+         CELLFLOW_UR_RTDE_VENV=DIR), or skip this optional test with CELLFLOW_SKIP_OPTIONAL={OPTIONAL_NAME}",
+        tools_dir().join("requirements.txt").display()
+    )
+}
+
+/// The Python of a venv with ur_rtde: the one `CELLFLOW_UR_RTDE_VENV` names, or one made here.
+fn venv_python() -> PathBuf {
+    if let Some(venv) = std::env::var_os("CELLFLOW_UR_RTDE_VENV") {
+        let python = Path::new(&venv).join("bin/python");
+        assert!(
+            importable(&python),
+            "CELLFLOW_UR_RTDE_VENV={} has no importable ur_rtde client: {}",
+            Path::new(&venv).display(),
+            remedy()
+        );
+        return python;
+    }
     let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ur_rtde_venv");
     let python = venv.join("bin/python");
-    let importable = |p: &Path| {
-        Command::new(p).args(["-c", "import rtde_control, rtde_receive"]).output().is_ok_and(|o| o.status.success())
-    };
     if python.exists() && importable(&python) {
-        return Some(python);
+        return python;
     }
-    let made = Command::new("python3").args(["-m", "venv"]).arg(&venv).output().expect("python3 runs");
-    assert!(made.status.success(), "python3 -m venv failed: {}", text(&made));
+    let made = Command::new("python3").args(["-m", "venv"]).arg(&venv).output();
+    let made = made.unwrap_or_else(|e| panic!("python3 does not run ({e}): {}", remedy()));
+    assert!(made.status.success(), "python3 -m venv failed: {}\n{}", text(&made), remedy());
     let pip = Command::new(&python)
         .args(["-m", "pip", "install", "--disable-pip-version-check", "-q", "-r"])
         .arg(tools_dir().join("requirements.txt"))
         .output()
         .expect("pip runs");
-    if !pip.status.success() {
-        let out = text(&pip);
-        if registry_unreachable(&out) {
-            eprintln!("SKIPPED ur_rtde client test: pip cannot reach the package registry:\n{out}");
-            return None;
-        }
-        panic!("pip install of ur-rtde failed for another reason:\n{out}");
-    }
-    assert!(importable(&python), "ur_rtde installed but not importable");
-    Some(python)
+    assert!(pip.status.success(), "pip install of the pinned ur-rtde failed:\n{}\n{}", text(&pip), remedy());
+    assert!(importable(&python), "ur_rtde installed but not importable: {}", remedy());
+    python
 }
 
 #[test]
 fn sdu_ur_rtde_client_drives_the_simulator() {
-    let Some(python) = venv_python() else { return };
+    if skipped_by_request() {
+        return;
+    }
+    let python = venv_python();
     let config = SimConfig::on_host(IpAddr::V4(Ipv4Addr::LOCALHOST));
     let sim = match UrSim::start(config) {
         Ok(s) => s,

@@ -124,9 +124,10 @@ fn a_tilted_textureless_plane_is_degenerate_too() {
     assert!(matches!(result.failure, Some(OdometryFailure::Degenerate { .. })), "{result:?}");
 }
 
-/// Run with `cargo test --release -p cellflow-recon odometry_timing -- --ignored --nocapture`.
+/// Timing, for docs/benchmarks.md (compiled only with the `timing` feature):
+/// `cargo test --release -p cellflow-recon --features timing odometry_timing -- --nocapture`.
+#[cfg(feature = "timing")]
 #[test]
-#[ignore = "timing, for docs/benchmarks.md"]
 fn odometry_timing_640x480() {
     let k = camera(640, 480);
     let poses = sweep(11);

@@ -363,9 +363,10 @@ mod tests {
         }
     }
 
-    /// Run with `cargo test --release -p cellflow-recon feature_match_timing -- --ignored --nocapture`.
+    /// Timing, for docs/benchmarks.md (compiled only with the `timing` feature):
+    /// `cargo test --release -p cellflow-recon --features timing feature_match_timing -- --nocapture`.
+    #[cfg(feature = "timing")]
     #[test]
-    #[ignore = "timing, for docs/benchmarks.md"]
     fn feature_match_timing() {
         use crate::test_views::{camera, render};
         let cloud_of = |pose: &Isometry3<f64>, voxel: f64| {

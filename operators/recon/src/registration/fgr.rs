@@ -492,9 +492,10 @@ mod tests {
 
     /// The measurement behind the correspondence stage: sizes and inlier ratios (within 10 cm
     /// of the truth) of K_I, the paper's K_II (reciprocal), and the consistent subset kept here.
-    /// `cargo test --release -p cellflow-recon correspondence_stages -- --ignored --nocapture`
+    /// Checked too: at least 75 % of the kept matches are inliers.
+    /// `cargo test --release -p cellflow-recon correspondence_stages -- --nocapture`
     #[test]
-    #[ignore = "measurement: prints the correspondence stages"]
+    #[cfg_attr(debug_assertions, ignore = "seconds of brute-force feature matching unoptimised; run with --release")]
     fn correspondence_stages_on_two_views_with_a_large_motion() {
         let (source, target, truth, fs, ft) = two_views_with_a_large_motion();
         let good = |&(i, j): &(usize, usize), d: f64| (truth * source.points[i] - target.points[j]).norm() < d;

@@ -340,9 +340,10 @@ mod tests {
     /// ns per query of `nearest` (ICP correspondences) and `knn_into` (normals k = 30, FPFH
     /// k = 101), and ms per ICP call, on two 640×480 views of the test scene at 5 cm, one thread
     /// for the queries; the best of several rounds. Run with
-    /// `cargo test --release -p cellflow-recon kd_tree_timing -- --ignored --nocapture`.
+    /// `cargo test --release -p cellflow-recon --features timing kd_tree_timing -- --nocapture` (compiled
+    /// only with the `timing` feature).
+    #[cfg(feature = "timing")]
     #[test]
-    #[ignore = "timing, for docs/benchmarks.md"]
     fn kd_tree_timing_640x480_at_5cm() {
         use crate::registration::{
             ColouredIcpOptions, DEFAULT_MAX_CORRESPONDENCE, DEFAULT_VOXEL, IcpOptions, PointSet, coloured_icp,

@@ -151,9 +151,10 @@ fn bad_inputs_are_errors_not_panics() {
     ));
 }
 
-/// Run with `cargo test --release -p cellflow-recon registration_timing -- --ignored --nocapture`.
+/// Timing, for docs/benchmarks.md (compiled only with the `timing` feature):
+/// `cargo test --release -p cellflow-recon --features timing registration_timing -- --nocapture`.
+#[cfg(feature = "timing")]
 #[test]
-#[ignore = "timing, for docs/benchmarks.md"]
 fn registration_timing_640x480_at_5cm() {
     use crate::test_views::{camera, render};
     let cloud_of = |pose: &Isometry3<f64>| {
