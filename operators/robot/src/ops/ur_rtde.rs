@@ -266,7 +266,16 @@ mod tests {
             StructuredView::parse(&rec.sent.last().unwrap().1).unwrap().decode(type_names::ROBOT_STATE).unwrap();
         assert_eq!(last.trajectories_completed, 1);
         assert_eq!(last.trajectory_id.as_deref(), Some("test#1"));
-        assert!((0..6).all(|j| (last.joints[j] - end[j]).abs() < 1e-9), "{:?} vs {end:?}", last.joints);
+        // Completion means the arm was measured within the sink's arrival tolerance of the path's
+        // end; on a loaded machine that state can come a servo step before the very end.
+        let tolerance =
+            crate::ur_rtde_sink::control_loop::SinkConfig::new(sim.rtde_addr(), sim.script_addr()).arrival_tolerance;
+        let near_end = |joints: &[f64; 6]| (0..6).all(|j| (joints[j] - end[j]).abs() <= tolerance);
+        assert!(near_end(&last.joints), "{:?} vs {end:?}", last.joints);
+        assert!(
+            sim.wait_until(Duration::from_secs(5), |c| near_end(&c.joints())),
+            "the simulated arm is not at the end"
+        );
         assert!(rec.log_lines().iter().any(|l| l.contains("running test#1: 51 joint samples over 0.40 s")));
     }
 
