@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Installs the independent MCAP reader the recording tests use, pinned, in one venv:
-#   mcap + mcap-protobuf-support (the Python reference reader, decodes Foxglove protobuf).
-# Rerun's importer is not installed: no test drives it yet (rerun-sdk is an 800 MB venv).
+# Installs the independent MCAP readers the recording tests use, pinned, in one venv:
+#   mcap + mcap-protobuf-support (the Python reference reader, decodes Foxglove protobuf),
+#   rerun-sdk (its `rerun` command converts a recording with Rerun's MCAP importer, headless).
 # The venv is target/mcap-readers-venv unless CELLFLOW_MCAP_VENV names another folder; the
 # tests find its python there (runtime/cli/tests/recording.rs).
 set -euo pipefail
@@ -11,5 +11,5 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-  mcap==1.6.0 mcap-protobuf-support==0.6.0 protobuf==7.37.0
+  mcap==1.6.0 mcap-protobuf-support==0.6.0 protobuf==7.37.0 rerun-sdk==0.41.0
 "$venv/bin/python" -c "import mcap, mcap_protobuf, google.protobuf; print('mcap readers:', mcap.__version__ if hasattr(mcap, '__version__') else 'ok')"

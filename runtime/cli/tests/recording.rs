@@ -4,10 +4,14 @@
 //! the same native payloads), a writer killed with SIGKILL leaves a file that reads up to its
 //! last whole chunk, and bad files are errors with a byte offset.
 //!
-//! The Python reader comes from `.ci/install-mcap-readers.sh` (a venv in
-//! `target/mcap-readers-venv`, or `CELLFLOW_MCAP_VENV`). Without it the test FAILS, so that CI
-//! cannot pass without the independent reader; set `CELLFLOW_SKIP_PYTHON_READERS=1` to skip
-//! that one check on a machine without Python.
+//! Rerun's MCAP importer (`rerun mcap convert`, headless) sees the same run's images, camera
+//! models, transforms, poses and logs; it keeps Foxglove scene updates (the meshes) as raw
+//! messages without drawing them.
+//!
+//! The Python reader and the `rerun` command come from `.ci/install-mcap-readers.sh` (a venv in
+//! `target/mcap-readers-venv`, or `CELLFLOW_MCAP_VENV`). Without them the test FAILS, so that CI
+//! cannot pass without the independent readers; set `CELLFLOW_SKIP_PYTHON_READERS=1` to skip
+//! those checks on a machine without Python.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -47,22 +51,27 @@ fn native_payloads(path: &Path) -> BTreeMap<String, Vec<Vec<u8>>> {
     out
 }
 
-fn python_reader() -> Option<PathBuf> {
+/// A program of the readers' venv (`bin/python`, `bin/rerun`).
+fn reader(program: &str) -> Option<PathBuf> {
     let venv = std::env::var_os("CELLFLOW_MCAP_VENV")
         .map(PathBuf::from)
         .unwrap_or_else(|| repo().join("target/mcap-readers-venv"));
-    let python = venv.join("bin/python");
-    if python.exists() {
-        return Some(python);
+    let path = venv.join("bin").join(program);
+    if path.exists() {
+        return Some(path);
     }
     if std::env::var_os("CELLFLOW_SKIP_PYTHON_READERS").is_some() {
-        eprintln!("SKIPPED the Python MCAP reader: CELLFLOW_SKIP_PYTHON_READERS is set");
+        eprintln!("SKIPPED the independent MCAP reader {program}: CELLFLOW_SKIP_PYTHON_READERS is set");
         return None;
     }
     panic!(
-        "{} is missing: run .ci/install-mcap-readers.sh (the independent reader is part of this test)",
-        python.display()
+        "{} is missing: run .ci/install-mcap-readers.sh (the independent readers are part of this test)",
+        path.display()
     );
+}
+
+fn python_reader() -> Option<PathBuf> {
+    reader("python")
 }
 
 /// The ch4 graph on a few frames and coarse voxels, so that a debug build runs it in seconds.
@@ -117,6 +126,42 @@ fn a_recorded_ch4_run_decodes_in_python_and_replays_into_tsdf_with_identical_res
         assert!(topics["/log"]["count"].as_u64().unwrap() > 0);
         let metadata: Vec<&str> = report["metadata"].as_array().unwrap().iter().filter_map(|m| m.as_str()).collect();
         assert!(metadata.contains(&"cellflow.graph") && metadata.contains(&"cellflow.parameters"));
+    }
+
+    // Rerun's importer, headless: convert to its own format, then list what it made. Each
+    // recorded Foxglove channel becomes an entity with Rerun's archetype columns.
+    if let Some(rerun) = reader("rerun") {
+        let rrd = dir.path().join("run.rrd");
+        let home = dir.path().join("rerun-home");
+        let rerun_command = |args: &[&std::ffi::OsStr]| {
+            let mut command = Command::new(&rerun);
+            // Its first start writes a config (and would offer analytics): keep it in the temp dir.
+            command.env("HOME", &home).env("XDG_CONFIG_HOME", &home).env("XDG_DATA_HOME", &home).args(args);
+            command
+        };
+        run_ok(&mut rerun_command(&[
+            "mcap".as_ref(),
+            "convert".as_ref(),
+            recorded.as_os_str(),
+            "-o".as_ref(),
+            rrd.as_os_str(),
+        ]));
+        let printed = run_ok(&mut rerun_command(&["rrd".as_ref(), "print".as_ref(), rrd.as_os_str()]));
+        let printed =
+            format!("{}{}", String::from_utf8_lossy(&printed.stdout), String::from_utf8_lossy(&printed.stderr));
+        for (entity, column) in [
+            ("/camera/rgbd/color", "Image:buffer"),
+            ("/camera/rgbd/depth", "Image:buffer"),
+            ("/camera/rgbd/calibration", "Pinhole:image_from_camera"),
+            ("/fragments/pose", "InstancePoses3D:translations"),
+            ("/tf", "Transform3D:translation"),
+            ("/log", "TextLog:text"),
+        ] {
+            assert!(
+                printed.lines().any(|l| l.contains(&format!(" - {entity} - ")) && l.contains(column)),
+                "Rerun's importer made no {column} at {entity}:\n{printed}"
+            );
+        }
     }
 
     // Replay the estimated frames into the recorded graph's downstream half, recording again.
