@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs the independent MCAP readers the recording tests use, pinned, in one venv:
 #   mcap + mcap-protobuf-support (the Python reference reader, decodes Foxglove protobuf),
-#   rerun-sdk (Rerun's MCAP importer, run headless).
+#   rerun-sdk (its `rerun` command converts a recording with Rerun's MCAP importer, headless).
 # The venv is target/mcap-readers-venv unless CELLFLOW_MCAP_VENV names another folder; the
 # tests find its python there (runtime/cli/tests/recording.rs).
 set -euo pipefail
