@@ -30,7 +30,9 @@ impl PoseMeta {
         let [x, y, z, w] = self.rotation_xyzw;
         let norm = (x * x + y * y + z * z + w * w).sqrt();
         let finite = self.translation.iter().chain(&self.rotation_xyzw).all(|v| v.is_finite());
-        if !finite || norm < 1e-9 {
+        // A finite quaternion whose squared norm overflows (components near 1e155 and up) would
+        // normalise to zero: refused like a zero one.
+        if !finite || !norm.is_finite() || norm < 1e-9 {
             return Err(WireError::Invalid { kind: "pose", what: format!("{self:?} is not a rigid transform") });
         }
         let rotation = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
@@ -80,5 +82,19 @@ impl<'a> PoseView<'a> {
             timestamp_ns: raw.timestamp_ns(),
             frame_from_child: meta.to_isometry()?,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_non_finite_and_overflowing_rotations_are_refused() {
+        let meta = |rotation_xyzw| PoseMeta { translation: [0.0; 3], rotation_xyzw };
+        assert!(meta([0.0, 0.0, 0.0, 2.0]).to_isometry().is_ok(), "a non-unit quaternion is renormalised");
+        for bad in [[0.0; 4], [f64::NAN, 0.0, 0.0, 1.0], [1e200, 0.0, 0.0, 1e200]] {
+            assert!(meta(bad).to_isometry().is_err(), "{bad:?}");
+        }
     }
 }
