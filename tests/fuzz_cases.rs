@@ -35,7 +35,13 @@ fn check(name: &str) {
             .map(|c| {
                 let path = dir.join(engine::content_hash(&c.input));
                 std::fs::write(&path, &c.input).expect("a crash input file");
-                format!("  {} at {}\n    input ({}): {}", c.message, c.location, path.display(), engine::printable(&c.input))
+                format!(
+                    "  {} at {}\n    input ({}): {}",
+                    c.message,
+                    c.location,
+                    path.display(),
+                    engine::printable(&c.input)
+                )
             })
             .collect();
         panic!("{name}: {} crashes:\n{}", report.crashes.len(), lines.join("\n"));

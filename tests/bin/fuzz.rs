@@ -153,7 +153,13 @@ fn supervise(name: &str, seconds: f64, seed: u64) -> Tally {
             break;
         }
         let mut child = Command::new(&exe)
-            .args(["--worker", name, &left.to_string(), &seed.to_string(), if tally.restarts == 0 { "replay" } else { "fresh" }])
+            .args([
+                "--worker",
+                name,
+                &left.to_string(),
+                &seed.to_string(),
+                if tally.restarts == 0 { "replay" } else { "fresh" },
+            ])
             .arg(&abort_file)
             .stdout(Stdio::piped())
             .spawn()

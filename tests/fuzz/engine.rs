@@ -159,20 +159,8 @@ pub fn minimise(target: &Target, crash: &Crash) -> Crash {
 }
 
 /// Values that sit on the edges parsers get wrong.
-const INTERESTING: [u64; 12] = [
-    0,
-    1,
-    0x7f,
-    0x80,
-    0xff,
-    0x7fff,
-    0x8000,
-    0xffff,
-    0x7fff_ffff,
-    0xffff_ffff,
-    0x7fff_ffff_ffff_ffff,
-    u64::MAX,
-];
+const INTERESTING: [u64; 12] =
+    [0, 1, 0x7f, 0x80, 0xff, 0x7fff, 0x8000, 0xffff, 0x7fff_ffff, 0xffff_ffff, 0x7fff_ffff_ffff_ffff, u64::MAX];
 
 /// One mutation of `input`, with `corpus` for splices and the target's dictionary for tokens.
 fn mutate_once(rng: &mut Rng, input: &mut Vec<u8>, corpus: &[Vec<u8>], dictionary: &[&str], max_len: usize) {

@@ -115,8 +115,22 @@ const PLAIN: [&str; 16] = [
 
 /// YAML's odd corners.
 const SPECIAL: [&str; 16] = [
-    "~", ".inf", "-.inf", ".nan", "1e999", "-0", "0x1F", "0o17", "1_000", "!!str 5", "!!int x", "''", "\"\\u0000\"",
-    "[]", "{}", "*missing",
+    "~",
+    ".inf",
+    "-.inf",
+    ".nan",
+    "1e999",
+    "-0",
+    "0x1F",
+    "0o17",
+    "1_000",
+    "!!str 5",
+    "!!int x",
+    "''",
+    "\"\\u0000\"",
+    "[]",
+    "{}",
+    "*missing",
 ];
 
 impl Yaml {
@@ -201,9 +215,16 @@ struct NodeDoc {
 #[derive(Arbitrary, Debug)]
 enum InputDoc {
     /// `NODE.PORT` of another node (by index) and one of its outputs (by index).
-    Edge { node: u8, port: u8 },
+    Edge {
+        node: u8,
+        port: u8,
+    },
     Timer(u8),
-    Map { node: u8, port: u8, rest: Vec<(u8, Yaml)> },
+    Map {
+        node: u8,
+        port: u8,
+        rest: Vec<(u8, Yaml)>,
+    },
     Value(Yaml),
 }
 
@@ -361,7 +382,12 @@ fn run(data: &[u8]) -> String {
             Ok(graph) => {
                 for node in &graph.nodes {
                     for input in &node.inputs {
-                        assert!((1..=bounds::MAX_QUEUE_DEPTH).contains(&input.queue), "{}: queue {}", node.id, input.queue);
+                        assert!(
+                            (1..=bounds::MAX_QUEUE_DEPTH).contains(&input.queue),
+                            "{}: queue {}",
+                            node.id,
+                            input.queue
+                        );
                         assert!(input.spin.as_micros() <= u128::from(bounds::MAX_SPIN_US), "{}: spin", node.id);
                     }
                 }

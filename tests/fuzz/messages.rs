@@ -23,7 +23,8 @@ pub static TARGET: Target = Target {
     run,
 };
 
-const ENCODINGS: [Encoding; 5] = [Encoding::Rgb8, Encoding::Mono8, Encoding::Depth16, Encoding::Depth32f, Encoding::Label16];
+const ENCODINGS: [Encoding; 5] =
+    [Encoding::Rgb8, Encoding::Mono8, Encoding::Depth16, Encoding::Depth32f, Encoding::Label16];
 
 /// A message built from arbitrary fields: valid as far as its builder checks, odd in every value
 /// the builder lets through.
@@ -111,8 +112,15 @@ impl Built {
                 let n = points.len();
                 let colours = vec![[1u8, 2, 3]; n];
                 let labels = vec![3u16; n];
-                Mesh::from_slices("map", 2, &points, colour.then_some(&colours[..]), label.then_some(&labels[..]), &triangles)
-                    .ok()
+                Mesh::from_slices(
+                    "map",
+                    2,
+                    &points,
+                    colour.then_some(&colours[..]),
+                    label.then_some(&labels[..]),
+                    &triangles,
+                )
+                .ok()
             }
             Built::Marks { width, height, parent, marks, offset, scale } => MarkSet {
                 source_id: "global".into(),
@@ -139,9 +147,9 @@ impl Built {
             .ok(),
             Built::Text(text) => Some(Text::build(&text, 4)),
             Built::Tick { count, timestamp_ns } => Some(Tick::build(count, timestamp_ns)),
-            Built::Pose { values, frame_id, child } => {
-                Some(Pose { frame_from_child: isometry(values), frame_id, child_frame_id: child, timestamp_ns: 5 }.build())
-            }
+            Built::Pose { values, frame_id, child } => Some(
+                Pose { frame_from_child: isometry(values), frame_id, child_frame_id: child, timestamp_ns: 5 }.build(),
+            ),
             Built::CameraInfo { k, width, height, distortion } => Some(
                 CameraInfo {
                     intrinsics: intrinsics(width.into(), height.into(), k),
@@ -255,7 +263,10 @@ fn run(data: &[u8]) -> String {
         }
         .build();
         let again = PoseView::parse(&rebuilt).expect("a rebuilt pose parses");
-        assert_eq!((again.frame_id, again.child_frame_id, again.timestamp_ns), (v.frame_id, v.child_frame_id, v.timestamp_ns));
+        assert_eq!(
+            (again.frame_id, again.child_frame_id, again.timestamp_ns),
+            (v.frame_id, v.child_frame_id, v.timestamp_ns)
+        );
         assert_eq!(again.frame_from_child.translation, v.frame_from_child.translation, "pose round trip");
         // Renormalising a unit quaternion may move its last bit.
         assert!(again.frame_from_child.rotation.angle_to(&v.frame_from_child.rotation) < 1e-9, "pose round trip");

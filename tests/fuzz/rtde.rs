@@ -50,9 +50,15 @@ struct Packet {
 enum Payload {
     Bytes(Vec<u8>),
     /// A setup request or reply: a recipe byte or frequency, then comma-separated names.
-    Names { prefix: Vec<u8>, names: Vec<Name> },
+    Names {
+        prefix: Vec<u8>,
+        names: Vec<Name>,
+    },
     /// A data package: recipe id and values.
-    Data { recipe: u8, values: Vec<u8> },
+    Data {
+        recipe: u8,
+        values: Vec<u8>,
+    },
 }
 
 #[derive(Arbitrary, Debug)]

@@ -11,8 +11,8 @@
 
 use arbitrary::{Arbitrary, Unstructured};
 use cellflow_schemas::{
-    GeometricElementsMsg, MessageKind, MessageLayout, OccupancyGridMsg, PoseMsg, RobotStateMsg, SemanticMap, Structured, StructuredView,
-    TrajectoryMsg, fields, type_names,
+    GeometricElementsMsg, MessageKind, MessageLayout, OccupancyGridMsg, PoseMsg, RobotStateMsg, SemanticMap,
+    Structured, StructuredView, TrajectoryMsg, fields, type_names,
 };
 use nalgebra::UnitQuaternion;
 use serde::Serialize;
@@ -132,9 +132,14 @@ impl Json {
             Json::Small(u) => json!(u),
             Json::Text(s) => json!(s),
             Json::Array(items) => Value::Array(items.iter().map(|j| j.value(depth + 1)).collect()),
-            Json::Numbers(v) => Value::Array(v.iter().map(|f| if f.is_finite() { json!(f) } else { json!(0) }).collect()),
+            Json::Numbers(v) => {
+                Value::Array(v.iter().map(|f| if f.is_finite() { json!(f) } else { json!(0) }).collect())
+            }
             Json::Object(entries) => Value::Object(
-                entries.iter().map(|(k, v)| (KEYS[usize::from(*k) % KEYS.len()].to_string(), v.value(depth + 1))).collect(),
+                entries
+                    .iter()
+                    .map(|(k, v)| (KEYS[usize::from(*k) % KEYS.len()].to_string(), v.value(depth + 1)))
+                    .collect(),
             ),
         }
     }
@@ -261,7 +266,11 @@ fn seeds() -> Vec<Vec<u8>> {
                 {"position": [0.005, 0.1, 0.2], "orientation_xyzw": [0.0, 1.0, 0.0, 0.0], "speed": 0.1}],
                 "joints": [[0.0, -1.5, 1.5, -1.5, -1.5, 0.0], [0.0, -1.5, 1.5, -1.5, -1.5, 0.0]]}),
         ),
-        (1, serde_json::to_value(RobotStateMsg { last_fault: Some("stalled".into()), ..RobotStateMsg::default() }).unwrap()),
+        (
+            1,
+            serde_json::to_value(RobotStateMsg { last_fault: Some("stalled".into()), ..RobotStateMsg::default() })
+                .unwrap(),
+        ),
         (
             2,
             json!({"function": "hammer", "tool": object(0.2), "part": object(0.5), "world_from_tcp_observed": pose,

@@ -62,7 +62,8 @@ mod measurement {
     /// the ground truth's) and the seconds it took.
     fn run(messages: &[MessageBuf], truth: &[Isometry3<f64>], register: bool) -> (f64, f64) {
         let spec = FragmentsOperator::spec();
-        let frames: i64 = std::env::var("CELLFLOW_FRAMES_PER_FRAGMENT").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
+        let frames: i64 =
+            std::env::var("CELLFLOW_FRAMES_PER_FRAGMENT").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
         let global = std::env::var("CELLFLOW_GLOBAL").unwrap_or_else(|_| "ransac".into());
         let params = spec
             .default_params()
