@@ -1,5 +1,7 @@
 //! Shared fixtures for the integration tests in this folder.
 
+pub mod fuzzing;
+
 use std::path::PathBuf;
 
 /// The repository root (this crate lives in `tests/`).
