@@ -129,6 +129,9 @@ fn install_hook() {
 /// Runs `target` on `input`; a panic becomes a [`Crash`].
 pub fn execute(target: &Target, input: &[u8]) -> Result<Result<(), String>, Crash> {
     install_hook();
+    // A panic that the code under test catches itself (the MCAP reader guards a dependency's
+    // parser so) passes the hook too; only one that reaches here is a crash.
+    LAST_PANIC.with(|p| p.borrow_mut().take());
     CAPTURING.with(|c| *c.borrow_mut() = true);
     let outcome = panic::catch_unwind(AssertUnwindSafe(|| (target.run)(input)));
     CAPTURING.with(|c| *c.borrow_mut() = false);
@@ -349,6 +352,25 @@ mod tests {
             counts[r.below(8)] += 1;
         }
         assert!(counts.iter().all(|&c| (800..1200).contains(&c)), "{counts:?}");
+    }
+
+    #[test]
+    fn a_panic_is_a_crash_with_its_input_and_location() {
+        let target = Target {
+            name: "panics-on-x",
+            what: "a target that panics on inputs holding an x",
+            max_len: 64,
+            seeds: || vec![b"abc".to_vec(), b"xyz".to_vec()],
+            run: |bytes| if bytes.contains(&b'x') { panic!("found an x") } else { Ok(()) },
+        };
+        let crash = execute(&target, b"xyz").unwrap_err();
+        assert_eq!((crash.message.as_str(), crash.input.as_slice()), ("found an x", &b"xyz"[..]));
+        assert!(crash.location.contains("harness.rs"), "{}", crash.location);
+        assert_eq!(execute(&target, b"abc").unwrap(), Ok(()));
+        let report = fuzz(&target, 3, 50, None);
+        assert_eq!(report.executions, 50);
+        assert_eq!(report.crashes.len(), 1, "one location, one crash");
+        assert!(report.accepted > 0);
     }
 
     #[test]

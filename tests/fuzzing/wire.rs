@@ -332,6 +332,11 @@ enum HeaderEdit {
 
 const TOTAL_LEN_AT: usize = 8;
 
+thread_local! {
+    /// The seed messages, built once per thread (they are cheap to clone: shared buffers).
+    static SEEDS: Vec<MessageBuf> = seed_messages();
+}
+
 fn fix_total(bytes: &mut [u8]) {
     if bytes.len() >= TOTAL_LEN_AT + 8 {
         let len = bytes.len() as u64;
@@ -343,7 +348,7 @@ fn fix_total(bytes: &mut [u8]) {
 /// [`HeaderEdit`]s drawn with `arbitrary`, then decoded by the view of its kind.
 pub fn run_header_edits(input: &[u8]) -> Result<(), String> {
     let mut u = Unstructured::new(input);
-    let seeds = seed_messages();
+    let seeds = SEEDS.with(|s| s.clone());
     let pick = u.choose_index(seeds.len()).map_err(err)?;
     let edits: Vec<HeaderEdit> = u.arbitrary().map_err(err)?;
     let mut bytes = seeds[pick].bytes().to_vec();
