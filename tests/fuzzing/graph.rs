@@ -5,7 +5,7 @@ use std::cell::OnceCell;
 use std::path::PathBuf;
 
 use arbitrary::Unstructured;
-use cellflow_api::Registry;
+use cellflow_api::{ParamType, Registry};
 use cellflow_engine::loader::{GraphSource, load_graph};
 
 use crate::repo_root;
@@ -90,6 +90,67 @@ fn value(u: &mut Unstructured<'_>, depth: usize) -> arbitrary::Result<String> {
     })
 }
 
+fn number_in(u: &mut Unstructured<'_>, min: Option<f64>, max: Option<f64>) -> arbitrary::Result<String> {
+    let (lo, hi) = (min.unwrap_or(-10.0), max.unwrap_or(10.0).max(min.unwrap_or(-10.0)));
+    let (lo, hi) = (lo.max(-1e6), hi.min(1e6));
+    let fraction = f64::from(u.int_in_range(0..=1000u32)?) / 1000.0;
+    Ok(match u.int_in_range(0..=29)? {
+        // Just outside the range, or the range's ends.
+        0 => format!("{:?}", lo - 1.0),
+        1 => format!("{:?}", hi + 1.0),
+        2 => format!("{lo:?}"),
+        _ => format!("{:?}", lo + (hi - lo).max(0.0) * fraction),
+    })
+}
+
+/// A value of the parameter's own type (lists of the right kind, numbers mostly in range,
+/// choices from the list), so that generated graphs get past the parameter checks.
+fn typed_value(u: &mut Unstructured<'_>, ty: &ParamType) -> arbitrary::Result<String> {
+    let list = |u: &mut Unstructured<'_>, n: usize, min, max| -> arbitrary::Result<String> {
+        let items: arbitrary::Result<Vec<String>> = (0..n).map(|_| number_in(u, min, max)).collect();
+        Ok(format!("[{}]", items?.join(", ")))
+    };
+    Ok(match ty {
+        ParamType::Bool => ["true", "false"][u.choose_index(2)?].to_string(),
+        ParamType::Int { min, max } => {
+            let text = number_in(u, min.map(|v| v as f64), max.map(|v| v as f64))?;
+            format!("{}", text.parse::<f64>().unwrap_or(0.0).round() as i64)
+        }
+        ParamType::Float { min, max } => number_in(u, *min, *max)?,
+        ParamType::String => ["fuzz", "cup", "world", ""][u.choose_index(4)?].to_string(),
+        ParamType::Path => {
+            ["data/ch5/hammer_and_nail.ply", "out/fuzz", "scenes", "/nonexistent/x"][u.choose_index(4)?].to_string()
+        }
+        ParamType::Choice(choices) if !choices.is_empty() => choices[u.choose_index(choices.len())?].to_string(),
+        ParamType::FloatList { min, max, .. } => {
+            let n = u.int_in_range(0..=8)?;
+            list(u, n, *min, *max)?
+        }
+        ParamType::StringList { .. } => {
+            let n = u.int_in_range(0..=3)?;
+            format!("[{}]", ["cup", "hammer", "nail", " "][..n].join(", "))
+        }
+        ParamType::FloatRows { columns, min, max, .. } => {
+            let rows = u.int_in_range(0..=3)?;
+            let mut out = Vec::new();
+            for _ in 0..rows {
+                let n = if u.ratio(9, 10)? { *columns } else { columns + 1 };
+                out.push(list(u, n.min(16), *min, *max)?);
+            }
+            format!("[{}]", out.join(", "))
+        }
+        ParamType::Pose(_) => {
+            let n = [6, 7, 7, 3][u.choose_index(4)?];
+            if n == 7 && u.ratio(1, 2)? {
+                "[0.1, 0.2, 0.3, 0, 0, 0, 1]".into()
+            } else {
+                list(u, n, Some(-2.0), Some(2.0))?
+            }
+        }
+        _ => value(u, 0)?,
+    })
+}
+
 /// Structured target: a graph file written from `arbitrary` choices over the registry — real
 /// operators, their real port and parameter names (and some wrong ones), wired to earlier
 /// nodes' outputs, timers or nothing, with parameter values of every YAML kind.
@@ -110,12 +171,15 @@ fn write_graph(u: &mut Unstructured<'_>, specs: &[&cellflow_api::OperatorSpec]) 
     for n in 0..count {
         let spec = specs[u.choose_index(specs.len())?];
         let id = format!("n{n}");
-        out.push_str(&format!("  {id}:\n    op: {}\n", if u.ratio(1, 20)? { "robot/no-such-op" } else { spec.name }));
+        out.push_str(&format!("  {id}:\n    op: {}\n", if u.ratio(1, 50)? { "robot/no-such-op" } else { spec.name }));
         if !spec.params.is_empty() && u.ratio(3, 4)? {
             out.push_str("    params:\n");
             for p in &spec.params {
-                if u.ratio(1, 2)? {
-                    out.push_str(&format!("      {}: {}\n", p.name, value(u, 0)?));
+                // A parameter without a default is required: usually given.
+                let give = if p.default.is_none() { u.ratio(9, 10)? } else { u.ratio(1, 2)? };
+                if give {
+                    let v = if u.ratio(19, 20)? { typed_value(u, &p.ty)? } else { value(u, 0)? };
+                    out.push_str(&format!("      {}: {v}\n", p.name));
                 }
             }
             if u.ratio(1, 10)? {
@@ -125,7 +189,7 @@ fn write_graph(u: &mut Unstructured<'_>, specs: &[&cellflow_api::OperatorSpec]) 
         if !spec.inputs.is_empty() {
             out.push_str("    inputs:\n");
             for port in &spec.inputs {
-                if !u.ratio(4, 5)? {
+                if !port.required && u.ratio(1, 3)? {
                     continue;
                 }
                 let source = if !nodes.is_empty() && u.ratio(3, 4)? {
@@ -137,15 +201,16 @@ fn write_graph(u: &mut Unstructured<'_>, specs: &[&cellflow_api::OperatorSpec]) 
                     };
                     format!("{from}.{output}")
                 } else {
-                    ["timer/100ms", "timer/hz/30", "timer/0s", "timer/hz/0", "n9.out", "self"][u.choose_index(6)?]
-                        .to_string()
+                    let sources =
+                        ["timer/100ms", "timer/hz/30", "timer/1s", "timer/0s", "timer/hz/0", "n9.out", "self"];
+                    let wrong = u.ratio(1, 10)?;
+                    sources[if wrong { 3 + u.choose_index(4)? } else { u.choose_index(3)? }].to_string()
                 };
                 if u.ratio(1, 6)? {
-                    let policy = ["latest", "block", "drop-oldest", "bogus"][u.choose_index(4)?];
+                    let policy = ["latest", "block", "drop-oldest", "latest", "bogus"][u.choose_index(5)?];
                     let queue = u.int_in_range(0..=5)?;
-                    let feedback = u.ratio(1, 2)?;
                     out.push_str(&format!(
-                        "      {}: {{ from: {source}, policy: {policy}, queue: {queue}, feedback: {feedback} }}\n",
+                        "      {}: {{ from: {source}, policy: {policy}, queue: {queue} }}\n",
                         port.name
                     ));
                 } else {
