@@ -3,7 +3,10 @@
 //! ```text
 //! cargo run --release -p cellflow-tests --example fuzz -- --target all --seconds 60
 //!     [--seed N] [--crashes DIR] [--list]
+//! cargo run --release -p cellflow-tests --example fuzz -- --target NAME --replay FILE
 //! ```
+//!
+//! `--replay` runs one target on one input and prints what it did (to reproduce a crash).
 //!
 //! Crash inputs are saved to `DIR/<target>/crash-<hash>.bin` (default `target/fuzz-crashes`).
 //! To keep one as a regression test, copy it to `tests/fuzz_regressions/<target>/` (give it a
@@ -14,7 +17,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use cellflow_tests::fuzzing::{fuzz, save_crashes, targets};
+use cellflow_tests::fuzzing::{execute, fuzz, save_crashes, targets};
 
 struct Args {
     target: String,
@@ -22,6 +25,7 @@ struct Args {
     seed: u64,
     crashes: PathBuf,
     list: bool,
+    replay: Option<PathBuf>,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -31,6 +35,7 @@ fn parse_args() -> Result<Args, String> {
         seed: 1,
         crashes: cellflow_tests::repo_root().join("target").join("fuzz-crashes"),
         list: false,
+        replay: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -41,6 +46,7 @@ fn parse_args() -> Result<Args, String> {
             "--seed" => args.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
             "--crashes" => args.crashes = PathBuf::from(value()?),
             "--list" => args.list = true,
+            "--replay" => args.replay = Some(PathBuf::from(value()?)),
             "-h" | "--help" => {
                 return Err("usage: fuzz [--target NAME|all] [--seconds N] [--seed N] [--crashes DIR] [--list]".into());
             }
@@ -69,6 +75,36 @@ fn main() -> ExitCode {
         return ExitCode::SUCCESS;
     }
     let chosen: Vec<_> = all.iter().filter(|t| args.target == "all" || t.name == args.target).collect();
+    if let Some(file) = &args.replay {
+        let [target] = chosen[..] else {
+            eprintln!("--replay needs one --target");
+            return ExitCode::from(2);
+        };
+        let input = match std::fs::read(file) {
+            Ok(input) => input,
+            Err(e) => {
+                eprintln!("{}: {e}", file.display());
+                return ExitCode::from(2);
+            }
+        };
+        let started = std::time::Instant::now();
+        let outcome = execute(target, &input);
+        let took = started.elapsed().as_secs_f64() * 1e3;
+        return match outcome {
+            Ok(Ok(())) => {
+                println!("{}: accepted in {took:.1} ms", target.name);
+                ExitCode::SUCCESS
+            }
+            Ok(Err(e)) => {
+                println!("{}: refused in {took:.1} ms: {e}", target.name);
+                ExitCode::SUCCESS
+            }
+            Err(crash) => {
+                println!("{}: PANIC at {}: {}", target.name, crash.location, crash.message);
+                ExitCode::from(1)
+            }
+        };
+    }
     if chosen.is_empty() {
         let names: Vec<&str> = all.iter().map(|t| t.name).collect();
         eprintln!("no target {}; targets: all, {}", args.target, names.join(", "));

@@ -123,12 +123,18 @@ pub struct YamlSyntaxError {
     pub pos: Option<Position>,
 }
 
+/// The most YAML nodes (scalars, sequences, mappings, aliases expanded) a graph file may hold.
+/// The shipped graphs hold a few hundred; the parser's default (250 000) let a 600-byte file
+/// of nested aliases keep `cellflow check` busy for seconds before it was refused.
+pub const MAX_YAML_NODES: usize = 20_000;
+
 /// Parses `text` into a tree. An empty document is `Null`.
 pub fn parse(text: &str) -> Result<YamlNode, YamlSyntaxError> {
     // YAML 1.2 core booleans only: `op: y` or `on: no` stay strings, as most YAML tools read them.
     let options = serde_saphyr::options! {
         duplicate_keys: DuplicateKeyPolicy::PassThrough,
         strict_booleans: true,
+        budget: serde_saphyr::budget! { max_nodes: MAX_YAML_NODES },
     };
     let parsed: Result<Option<YamlNode>, serde_saphyr::Error> = serde_saphyr::from_str_with_options(text, options);
     match parsed {
@@ -238,6 +244,25 @@ mod tests {
         assert_eq!(params[2].1.value, YamlValue::Float(1.5));
         assert_eq!(params[3].0.as_str(), Some("on"));
         assert_eq!(params[3].1.value, YamlValue::Bool(true));
+    }
+
+    fn list_of(n: usize) -> String {
+        format!("graph: big\nnodes: [{}]\n", vec!["1"; n].join(", "))
+    }
+
+    #[test]
+    fn a_file_beyond_the_node_budget_is_refused_and_one_within_it_parses() {
+        // Aliases are expanded into nodes: nine levels of nine aliases would be 9^9 nodes
+        // from 600 bytes. The budget stops the parse at MAX_YAML_NODES, long before.
+        let mut bomb = String::from("a0: &a0 [x, x, x, x, x, x, x, x, x]\n");
+        for i in 1..10 {
+            bomb.push_str(&format!("a{i}: &a{i} [{}]\n", vec![format!("*a{}", i - 1); 9].join(", ")));
+        }
+        let error = parse(&bomb).unwrap_err();
+        assert!(error.message.contains("limit"), "{}", error.message);
+        let error = parse(&list_of(MAX_YAML_NODES + 10)).unwrap_err();
+        assert!(error.message.contains("limit"), "{}", error.message);
+        assert!(parse(&list_of(MAX_YAML_NODES - 10)).is_ok());
     }
 
     #[test]
