@@ -10,12 +10,15 @@
 //!   a tool and a part, and their `cellflow/GeometricElements` wire form;
 //! - [`contact`]: pre-contact poses (Fig. 5.4);
 //! - [`trajectory`]: Algorithms 1 and 2, approach and retreat, the grasp offset;
-//! - [`task`]: one motion end to end (contact, approach, movement, retreat).
+//! - [`task`]: one motion end to end (contact, approach, movement, retreat);
+//! - [`evaluation`]: a seeded sensor-like evaluation set of the four thesis tasks, scored per
+//!   stage (grasp, contact, operate).
 //!
 //! The messages this family shares with others (`cellflow/GeometricElements`,
 //! `cellflow/Trajectory`) are defined in `cellflow-schemas`.
 
 pub mod contact;
+pub mod evaluation;
 pub mod geometry;
 pub mod ops;
 pub mod task;

@@ -8,7 +8,7 @@
 //! a circular one first slides onto the part (pre-contact → contact) and turns there. The
 //! retreat leaves straight out of the part.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use crate::contact::{self, ContactPose, ContactPoseError, ScrewMode};
 use crate::geometry::message::SceneElements;
@@ -96,10 +96,21 @@ pub enum TaskError {
     NotFunctional(AffordanceLabel),
 }
 
+/// The movement affordance as planned: the inputs Algorithm 1 or 2 was run with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Action {
+    /// Algorithm 1 from the pre-contact pose: steps along `direction`, ending at `target` (c′).
+    Straight { direction: Unit<Vector3<f64>>, target: Point3<f64> },
+    /// Algorithm 2 at contact about `centre`: the tool poses it starts from and ends at (the
+    /// turn they differ by is the one the tool makes).
+    Circle { centre: Point3<f64>, start: Isometry3<f64>, end: Isometry3<f64> },
+}
+
 /// A planned motion: the contact solution and the TCP trajectory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlannedMotion {
     pub contact: ContactPose,
+    pub action: Action,
     /// `world_from_tcp` waypoints.
     pub tcp_trajectory: Trajectory,
     /// The same motion as tool poses (`world_from_tool`), for display and tests.
@@ -172,16 +183,24 @@ pub fn plan_from_contact(
     let approach =
         trajectory::approach(&observed_tool, &contact.pre_contact, &into_part, params.standoff, params.approach_speed)?;
     let movement = params.movement.unwrap_or(Movement::for_function(function));
-    let action = match movement {
-        Movement::Straight => trajectory::straight(
-            &contact.pre_contact,
-            &StraightMove {
+    let (planned, action) = match movement {
+        Movement::Straight => {
+            let stroke = StraightMove {
                 target_centre: part.contact_centre,
                 direction: into_part,
                 distance: params.drive_depth,
                 speed: params.speed,
-            },
-        )?,
+            };
+            let path = trajectory::straight(&contact.pre_contact, &stroke)?;
+            let direction = Unit::try_new(into_part, 1e-12).ok_or(TrajectoryError::ZeroDirection)?;
+            (
+                Action::Straight {
+                    direction,
+                    target: part.contact_centre + direction.into_inner() * params.drive_depth,
+                },
+                path,
+            )
+        }
         Movement::Circle => {
             let tilt_deg = part.axis.z.abs().clamp(-1.0, 1.0).acos().to_degrees();
             if tilt_deg > MAX_CIRCLE_AXIS_TILT_DEG {
@@ -190,7 +209,9 @@ pub fn plan_from_contact(
             let slide_on = trajectory::linear(&contact.pre_contact, &contact.contact, params.approach_speed)?;
             let turn =
                 CircleMove { centre: part.contact_centre, max_angle_deg: params.circle_angle_deg, speed: params.speed };
-            slide_on.then(trajectory::circle(&contact.contact, &turn)?)
+            let path = trajectory::circle(&contact.contact, &turn)?;
+            let end = path.last_pose().unwrap_or(contact.contact);
+            (Action::Circle { centre: part.contact_centre, start: contact.contact, end }, slide_on.then(path))
         }
     };
     let last = action.last_pose().unwrap_or(contact.pre_contact);
@@ -198,7 +219,12 @@ pub fn plan_from_contact(
     let retreat = trajectory::retreat(&last, &out, params.retreat, params.approach_speed)?;
     let tool_trajectory = approach.then(action).then(retreat);
     let tcp_from_tool = trajectory::tcp_from_tool(world_from_tcp_observed, &observed_tool);
-    Ok(PlannedMotion { contact, tcp_trajectory: trajectory::to_tcp(&tool_trajectory, &tcp_from_tool), tool_trajectory })
+    Ok(PlannedMotion {
+        contact,
+        action: planned,
+        tcp_trajectory: trajectory::to_tcp(&tool_trajectory, &tcp_from_tool),
+        tool_trajectory,
+    })
 }
 
 #[cfg(test)]

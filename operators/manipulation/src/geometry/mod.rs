@@ -15,6 +15,7 @@ pub use cellflow_api::schemas::AffordanceLabel;
 
 pub mod labelled_cloud;
 pub mod message;
+pub mod neighbours;
 
 /// Below this variance (m², i.e. a spread of 0.1 µm) a point set is treated as one point.
 const MIN_SPREAD_M2: f64 = 1e-14;
