@@ -42,7 +42,9 @@ pub use buffer::{HeapBuffer, MessageBuf, Storage};
 pub use camera_info::{CameraInfo, CameraInfoView, Distortion, Intrinsics};
 pub use clock::monotonic_ns;
 pub use fields::{FieldError, PoseMsg};
-pub use geometric_elements::{ContactMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg};
+pub use geometric_elements::{
+    ConfidenceMsg, ContactMsg, ContactShape, ElementConfidenceMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg,
+};
 pub use image::{Encoding, Image, ImageMeta, ImageRef, ImageView};
 pub use kind::{MessageKind, type_names};
 pub use mesh::{Mesh, MeshView};

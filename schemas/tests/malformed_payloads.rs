@@ -37,8 +37,18 @@ fn geometric_elements() -> GeometricElementsMsg {
         centroid: [x, 0.0, 0.1],
         grasp_centroid: Some([x - 0.1, 0.0, 0.1]),
         axis: [1.0, 0.0, 0.0],
-        faces: vec![FaceMsg { centroid: [x + 0.1, 0.0, 0.1], normal: [0.0, 0.0, -1.0], point_count: 25 }],
+        faces: vec![FaceMsg {
+            centroid: [x + 0.1, 0.0, 0.1],
+            normal: [0.0, 0.0, -1.0],
+            point_count: 25,
+            confidence: None,
+        }],
         contact_centre: [x + 0.1, 0.0, 0.1],
+        tangent: None,
+        tip: None,
+        half_width: None,
+        shape: None,
+        confidence: None,
     };
     let pose = |z: f64| PoseMsg { translation: [0.5, 0.0, z], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] };
     GeometricElementsMsg {

@@ -2,10 +2,16 @@
 //! the deterministic solver that an LLM's choice of affordance and parameters feeds.
 //!
 //! - **hammer**: the tool's contact normal is collinear with and opposite to the part's, with
-//!   the tool's contact centre on the part's normal line about 5 cm away;
+//!   the tool's contact centre on the part's normal line about 5 cm away; a flat tool (both
+//!   sides of a spanner's head seen) strikes with the side facing the part;
 //! - **screw**: the tool's two contact faces are matched to the part's (their tangents, eq. 5.35,
 //!   aligned) and the tool is perpendicular to the part (a spanner's plane across a bolt's
-//!   axis) or, for a screwdriver, along it.
+//!   axis) or, for a screwdriver, along it, its tip (not its blade's middle) on the part's
+//!   contact centre. Where only one face of a pair was seen (one jaw of a spanner), the other
+//!   object's half width places the contact centre.
+//!
+//! [`check_confidence`] refuses elements whose confidence is below a threshold, naming the
+//! element and its evidence; the solvers themselves take the elements as they are.
 //!
 //! Frames. The tool's elements are measured in the world while it is held; the *tool frame at
 //! observation* has the world's axes and its origin at the tool's contact centre. A solution
@@ -14,7 +20,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use crate::geometry::{GeometryError, ObjectElements};
+use crate::geometry::{Confidence, ContactFace, ContactShape, GeometryError, ObjectElements};
 
 /// Pre-contact distance between the contact faces for hammering (Fig. 5.4(b): about 5 cm).
 pub const HAMMER_GAP_M: f64 = 0.05;
@@ -37,6 +43,14 @@ pub enum ContactPoseError {
     /// A distance parameter is negative or not finite.
     #[error("{what} must be a finite distance >= 0 m, got {value}")]
     BadDistance { what: &'static str, value: f64 },
+    /// An element the contact rests on is not trusted enough.
+    #[error("{object} {element}: confidence {value:.2} is below {threshold:.2} ({evidence})")]
+    LowConfidence { object: &'static str, element: &'static str, value: f64, threshold: f64, evidence: String },
+    /// Only one face of a pair was seen, and the other object gives no width to place it by.
+    #[error(
+        "{object}: one `{element}` face was seen, and the {other} has no half width to place the contact centre by"
+    )]
+    NoHalfWidth { object: &'static str, element: &'static str, other: &'static str },
 }
 
 /// How the tool stands to the part when screwing.
@@ -76,6 +90,21 @@ pub struct ContactPose {
 }
 
 impl ContactPose {
+    /// The poses that turn the tool by `rotation` and put its observed point `point` at `pre`,
+    /// then at `contact`.
+    fn placing(
+        tool: &ObjectElements,
+        point: Point3<f64>,
+        rotation: UnitQuaternion<f64>,
+        pre: Point3<f64>,
+        contact: Point3<f64>,
+    ) -> ContactPose {
+        // The tool frame's origin is the observed contact centre; `point` sits R·(point − origin)
+        // from it after the turn.
+        let offset = rotation * (point - tool.contact_centre);
+        ContactPose::new(tool, rotation, pre - offset, contact - offset)
+    }
+
     fn new(
         tool: &ObjectElements,
         rotation: UnitQuaternion<f64>,
@@ -113,26 +142,45 @@ fn check_distance(value: f64, what: &'static str) -> Result<(), ContactPoseError
     if value.is_finite() && value >= 0.0 { Ok(()) } else { Err(ContactPoseError::BadDistance { what, value }) }
 }
 
-/// Hammering: rotate the tool by the smallest rotation that makes its contact normal opposite
-/// to the part's (`R·n_tool = −n_part`), and place its contact centre `gap` metres out along
-/// the part's normal from the part's contact centre. The contact pose is the same at gap 0.
+/// The face a tool strikes with: its one face, or of a flat tool's two sides the one facing
+/// the part (whose outward normal points most towards the part's contact centre).
+pub fn striking_face<'a>(tool: &'a ObjectElements, part: &ObjectElements) -> Result<&'a ContactFace, ContactPoseError> {
+    match tool.faces.as_slice() {
+        [face] => Ok(face),
+        [a, b] if tool.shape == ContactShape::TwoSides => {
+            let facing = |f: &ContactFace| f.normal.dot(&(part.contact_centre - f.centroid).normalize());
+            Ok(if facing(b) > facing(a) { b } else { a })
+        }
+        other => Err(ContactPoseError::NeedOneFace { object: "tool", found: other.len() }),
+    }
+}
+
+/// Hammering: rotate the tool by the smallest rotation that makes its striking face's normal
+/// opposite to the part's (`R·n_tool = −n_part`), and place that face's centre `gap` metres out
+/// along the part's normal from the part's contact centre. The contact pose is the same at gap 0.
 pub fn hammer(tool: &ObjectElements, part: &ObjectElements, gap: f64) -> Result<ContactPose, ContactPoseError> {
     check_distance(gap, "hammer gap")?;
-    let single = |e: &ObjectElements, object| {
-        e.single_face().copied().ok_or(ContactPoseError::NeedOneFace { object, found: e.faces.len() })
-    };
-    let (tool_face, part_face) = (single(tool, "tool")?, single(part, "part")?);
+    let tool_face = striking_face(tool, part)?.clone();
+    let part_face =
+        part.single_face().cloned().ok_or(ContactPoseError::NeedOneFace { object: "part", found: part.faces.len() })?;
     let rotation = smallest_rotation(&tool_face.normal, &-part_face.normal);
     let normal = part_face.normal.into_inner();
-    Ok(ContactPose::new(tool, rotation, part.contact_centre + normal * gap, part.contact_centre))
+    Ok(ContactPose::placing(
+        tool,
+        tool_face.centroid,
+        rotation,
+        part.contact_centre + normal * gap,
+        part.contact_centre,
+    ))
 }
 
 /// Screwing: match the tool's two faces to the part's (tangent to tangent, either way round) and
-/// set the tool across or along the part's axis (`mode`); the contact centres coincide at
-/// contact, and pre-contact is `clearance` metres out along the part's axis. Of the orientations
-/// that satisfy the constraints (the faces can be matched either way, a spanner can lie either
-/// face up), the one with the smallest rotation from the observed tool is taken, the first on
-/// a tie.
+/// set the tool across or along the part's axis (`mode`); the contact points coincide at
+/// contact, and pre-contact is `clearance` metres out along the part's axis. The tool's contact
+/// point is its tip when it goes along the part (a screwdriver), else its contact centre. Of the
+/// orientations that satisfy the constraints (the faces can be matched either way, a spanner
+/// can lie either face up), the one with the smallest rotation from the observed tool is taken,
+/// the first on a tie.
 pub fn screw(
     tool: &ObjectElements,
     part: &ObjectElements,
@@ -178,8 +226,78 @@ pub fn screw(
         }
     }
     let rotation = best.expect("at least one candidate");
+    let tool_point = match mode {
+        ScrewMode::Along => tool.tip.unwrap_or(tool.contact_centre),
+        ScrewMode::Across => contact_point(tool, &tool_tangent, part, "tool", "part", 1.0)?,
+    };
+    let part_point = contact_point(part, &part_tangent, tool, "part", "tool", -1.0)?;
     let up = part.axis.into_inner();
-    Ok(ContactPose::new(tool, rotation, part.contact_centre + up * clearance, part.contact_centre))
+    Ok(ContactPose::placing(tool, tool_point, rotation, part_point + up * clearance, part_point))
+}
+
+/// Where an object makes the contact. Its contact centre, except where only one face of a pair
+/// was seen ([`ContactShape::OneSide`]): then the centre is the `other` object's half width off
+/// that face along the tangent, in front of it for a jaw's inner face (`inward` = 1, the face
+/// looks at the centre), behind it for a head's outer face (`inward` = −1).
+fn contact_point(
+    e: &ObjectElements,
+    tangent: &Unit<Vector3<f64>>,
+    other: &ObjectElements,
+    object: &'static str,
+    other_name: &'static str,
+    inward: f64,
+) -> Result<Point3<f64>, ContactPoseError> {
+    if e.shape != ContactShape::OneSide {
+        return Ok(e.contact_centre);
+    }
+    let face = e.faces.first().ok_or(ContactPoseError::NeedOneFace { object, found: 0 })?;
+    let half = other.half_width.ok_or(ContactPoseError::NoHalfWidth {
+        object,
+        element: e.function.name(),
+        other: other_name,
+    })?;
+    let towards = crate::geometry::orient(*tangent, &face.normal);
+    Ok(face.centroid + towards.into_inner() * (inward * half))
+}
+
+/// What the contact for `function` rests on, each refused below `threshold`: the faces, axes,
+/// tangents, contact centres and tip the solver uses, with the unit of each uncertainty.
+pub fn check_confidence(
+    function: crate::geometry::AffordanceLabel,
+    tool: &ObjectElements,
+    part: &ObjectElements,
+    mode: ScrewMode,
+    threshold: f64,
+) -> Result<(), ContactPoseError> {
+    let check = |object: &'static str, element: &'static str, c: Option<&Confidence>, unit: &str| match c {
+        Some(c) if c.value < threshold => Err(ContactPoseError::LowConfidence {
+            object,
+            element,
+            value: c.value,
+            threshold,
+            evidence: c.evidence(unit),
+        }),
+        _ => Ok(()),
+    };
+    if function == crate::geometry::AffordanceLabel::Hammer {
+        if let Ok(face) = striking_face(tool, part) {
+            check("tool", "striking face normal", Some(&face.confidence), "°")?;
+        }
+        if let Some(face) = part.single_face() {
+            check("part", "face normal", Some(&face.confidence), "°")?;
+        }
+        check("part", "contact centre", Some(&part.confidence.contact_centre), " mm")?;
+        return check("tool", "contact centre", Some(&tool.confidence.contact_centre), " mm");
+    }
+    check("tool", "tangent", tool.confidence.tangent.as_ref(), "°")?;
+    check("part", "tangent", part.confidence.tangent.as_ref(), "°")?;
+    check("tool", "axis", Some(&tool.confidence.axis), "°")?;
+    check("part", "axis", Some(&part.confidence.axis), "°")?;
+    match (mode, tool.tip.is_some()) {
+        (ScrewMode::Along, true) => check("tool", "tip", tool.confidence.tip.as_ref(), " mm")?,
+        _ => check("tool", "contact centre", Some(&tool.confidence.contact_centre), " mm")?,
+    }
+    check("part", "contact centre", Some(&part.confidence.contact_centre), " mm")
 }
 
 /// The component of `v` perpendicular to `reference`, normalised; `None` if `v` is along it.
@@ -212,7 +330,7 @@ pub fn smallest_rotation(from: &Unit<Vector3<f64>>, to: &Unit<Vector3<f64>>) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{AffordanceLabel, ContactFace};
+    use crate::geometry::AffordanceLabel;
 
     const TOL: f64 = 1e-12;
 
@@ -221,15 +339,15 @@ mod tests {
     }
 
     fn face(c: [f64; 3], n: Unit<Vector3<f64>>) -> ContactFace {
-        ContactFace { centroid: Point3::from(c), normal: n, point_count: 25 }
+        ContactFace::new(Point3::from(c), n, 25)
     }
 
     fn elements(function: AffordanceLabel, axis: Unit<Vector3<f64>>, faces: Vec<ContactFace>) -> ObjectElements {
-        let contact_centre = match faces.as_slice() {
+        let centre = match faces.as_slice() {
             [a, b] => Point3::from((a.centroid.coords + b.centroid.coords) / 2.0),
             _ => faces[0].centroid,
         };
-        ObjectElements { function, centroid: contact_centre, grasp_centroid: None, axis, faces, contact_centre }
+        ObjectElements::from_faces(function, centre, None, axis, faces)
     }
 
     fn assert_quat(actual: &UnitQuaternion<f64>, wxyz: [f64; 4]) {

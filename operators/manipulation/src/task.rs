@@ -15,8 +15,11 @@ use crate::geometry::message::SceneElements;
 use crate::geometry::{AffordanceLabel, ObjectElements};
 use crate::trajectory::{self, CircleMove, StraightMove, Trajectory, TrajectoryError};
 
-/// Algorithm 2 turns about the world z axis; a part axis further than this from it is refused.
-pub const MAX_CIRCLE_AXIS_TILT_DEG: f64 = 5.0;
+/// The default limit on a part's tilt from the world's vertical: Algorithms 1 and 2 follow the
+/// part's axis up to this, a part tilted further is refused (parts sit tilted by 10° and more).
+pub const DEFAULT_MAX_TILT_DEG: f64 = 20.0;
+/// The default confidence below which an element refuses the contact.
+pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.5;
 
 /// The movement affordance (§5.2.4): `straight` for hammering, `circle` for screwing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -62,6 +65,10 @@ pub struct TaskParams {
     pub standoff: f64,
     /// Length of the retreat.
     pub retreat: f64,
+    /// A part whose axis is tilted more than this (degrees) from the vertical is refused.
+    pub max_tilt_deg: f64,
+    /// Elements with a lower confidence refuse the contact ([`contact::check_confidence`]).
+    pub min_confidence: f64,
 }
 
 impl Default for TaskParams {
@@ -77,6 +84,8 @@ impl Default for TaskParams {
             approach_speed: 0.1,
             standoff: 0.05,
             retreat: 0.05,
+            max_tilt_deg: DEFAULT_MAX_TILT_DEG,
+            min_confidence: DEFAULT_MIN_CONFIDENCE,
         }
     }
 }
@@ -89,9 +98,9 @@ pub enum TaskError {
     ContactPose(#[from] ContactPoseError),
     #[error("trajectory: {0}")]
     Trajectory(#[from] TrajectoryError),
-    /// Algorithm 2 rotates about the world z axis, so the part's axis must be (nearly) vertical.
-    #[error("the circle movement turns about the world z axis, but the part axis is {tilt_deg:.1}° off it (max {max}°)", max = MAX_CIRCLE_AXIS_TILT_DEG)]
-    PartAxisNotVertical { tilt_deg: f64 },
+    /// The movement follows the part's axis only within a tilt limit.
+    #[error("the part axis is tilted {tilt_deg:.1}° from the vertical, more than the {max_deg}° the movement follows")]
+    PartAxisTilted { tilt_deg: f64, max_deg: f64 },
     #[error("`{0}` has no movement affordance (expected hammer or screw)")]
     NotFunctional(AffordanceLabel),
 }
@@ -125,6 +134,10 @@ pub fn solve_contact(
     part: &ObjectElements,
     params: &TaskParams,
 ) -> Result<ContactPose, TaskError> {
+    if !function.is_functional() {
+        return Err(TaskError::NotFunctional(function));
+    }
+    contact::check_confidence(function, tool, part, params.screw_mode, params.min_confidence)?;
     match function {
         AffordanceLabel::Hammer => Ok(contact::hammer(tool, part, params.hammer_gap)?),
         AffordanceLabel::Screw => Ok(contact::screw(tool, part, params.screw_mode, params.screw_clearance)?),
@@ -169,15 +182,16 @@ pub fn plan_from_contact(
     world_from_tcp_observed: &Isometry3<f64>,
     params: &TaskParams,
 ) -> Result<PlannedMotion, TaskError> {
-    let into_part = match function {
-        AffordanceLabel::Hammer => {
-            let face =
-                part.single_face().ok_or(ContactPoseError::NeedOneFace { object: "part", found: part.faces.len() })?;
-            -face.normal.into_inner()
-        }
-        AffordanceLabel::Screw => -part.axis.into_inner(),
-        other => return Err(TaskError::NotFunctional(other)),
-    };
+    // The drive direction is into the part along its axis, for both movements; a part tilted
+    // beyond the limit is refused rather than followed.
+    if !function.is_functional() {
+        return Err(TaskError::NotFunctional(function));
+    }
+    let tilt_deg = part.axis.z.clamp(-1.0, 1.0).acos().to_degrees();
+    if !(tilt_deg <= params.max_tilt_deg) {
+        return Err(TaskError::PartAxisTilted { tilt_deg, max_deg: params.max_tilt_deg });
+    }
+    let into_part = -part.axis.into_inner();
     let observed_tool =
         Isometry3::from_parts(Translation3::from(tool.contact_centre.coords), UnitQuaternion::identity());
     let approach =
@@ -202,14 +216,10 @@ pub fn plan_from_contact(
             )
         }
         Movement::Circle => {
-            let tilt_deg = part.axis.z.abs().clamp(-1.0, 1.0).acos().to_degrees();
-            if tilt_deg > MAX_CIRCLE_AXIS_TILT_DEG {
-                return Err(TaskError::PartAxisNotVertical { tilt_deg });
-            }
             let slide_on = trajectory::linear(&contact.pre_contact, &contact.contact, params.approach_speed)?;
             let turn =
                 CircleMove { centre: part.contact_centre, max_angle_deg: params.circle_angle_deg, speed: params.speed };
-            let path = trajectory::circle(&contact.contact, &turn)?;
+            let path = trajectory::circle_about(&contact.contact, &turn, &part.axis)?;
             let end = path.last_pose().unwrap_or(contact.contact);
             (Action::Circle { centre: part.contact_centre, start: contact.contact, end }, slide_on.then(path))
         }
@@ -238,23 +248,21 @@ mod tests {
     }
 
     fn hammer_and_nail() -> (ObjectElements, ObjectElements) {
-        let face = |c: [f64; 3], n| ContactFace { centroid: Point3::from(c), normal: n, point_count: 25 };
-        let tool = ObjectElements {
-            function: AffordanceLabel::Hammer,
-            centroid: Point3::new(0.2, 0.0, 0.3),
-            grasp_centroid: Some(Point3::new(0.15, 0.0, 0.3)),
-            axis: unit(1.0, 0.0, 0.0),
-            faces: vec![face([0.32, 0.05, 0.3], unit(0.0, 1.0, 0.0))],
-            contact_centre: Point3::new(0.32, 0.05, 0.3),
-        };
-        let part = ObjectElements {
-            function: AffordanceLabel::Hammer,
-            centroid: Point3::new(0.5, 0.0, 0.0),
-            grasp_centroid: None,
-            axis: unit(0.0, 0.0, 1.0),
-            faces: vec![face([0.5, 0.0, 0.02], unit(0.0, 0.0, 1.0))],
-            contact_centre: Point3::new(0.5, 0.0, 0.02),
-        };
+        let face = |c: [f64; 3], n| ContactFace::new(Point3::from(c), n, 25);
+        let tool = ObjectElements::from_faces(
+            AffordanceLabel::Hammer,
+            Point3::new(0.2, 0.0, 0.3),
+            Some(Point3::new(0.15, 0.0, 0.3)),
+            unit(1.0, 0.0, 0.0),
+            vec![face([0.32, 0.05, 0.3], unit(0.0, 1.0, 0.0))],
+        );
+        let part = ObjectElements::from_faces(
+            AffordanceLabel::Hammer,
+            Point3::new(0.5, 0.0, 0.0),
+            None,
+            unit(0.0, 0.0, 1.0),
+            vec![face([0.5, 0.0, 0.02], unit(0.0, 0.0, 1.0))],
+        );
         (tool, part)
     }
 
@@ -280,12 +288,15 @@ mod tests {
     }
 
     #[test]
-    fn circle_needs_a_vertical_part_axis() {
+    fn a_part_tilted_beyond_the_limit_is_refused() {
         let (tool, mut part) = hammer_and_nail();
+        // 26.6° from the vertical, beyond the default 20°.
         part.axis = unit(0.0, 0.5, 1.0);
         let params = TaskParams { movement: Some(Movement::Circle), ..TaskParams::default() };
         let err = plan(AffordanceLabel::Hammer, &tool, &part, &Isometry3::identity(), &params).unwrap_err();
-        assert!(matches!(err, TaskError::PartAxisNotVertical { .. }), "{err}");
+        assert!(matches!(err, TaskError::PartAxisTilted { max_deg: 20.0, .. }), "{err}");
+        let lenient = TaskParams { max_tilt_deg: 30.0, ..params };
+        assert!(plan(AffordanceLabel::Hammer, &tool, &part, &Isometry3::identity(), &lenient).is_ok());
         let err = plan(AffordanceLabel::Grasp, &tool, &part, &Isometry3::identity(), &params).unwrap_err();
         assert_eq!(err, TaskError::NotFunctional(AffordanceLabel::Grasp));
     }

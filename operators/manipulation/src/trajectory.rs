@@ -183,6 +183,46 @@ pub fn circle(start: &Isometry3<f64>, mv: &CircleMove) -> Result<Trajectory, Tra
     Ok(Trajectory { waypoints })
 }
 
+/// Algorithm 2 about an arbitrary `axis` through `mv.centre`: the thesis' algorithm run in a
+/// frame whose z is the axis (its line 3 fixes ω = [0, 0, 1] in the world, for parts standing
+/// upright). Lines 7–9 in that frame turn the position by +θₙ about the axis and keep its
+/// coordinate along it (line 4's constant p_z). Line 11 turns the orientation about the tool's
+/// own z by −θₙ, which for the thesis' end effector pointing down the axis is the same turn
+/// +θₙ about the axis in the world; here that world turn is applied to any orientation,
+/// qₙ = exp(½θₙ·â) ⊗ q₀, so the tool turns rigidly with the circle whichever way it is held.
+/// With `axis` = +z and a tool pointing down this is [`circle`] exactly.
+pub fn circle_about(
+    start: &Isometry3<f64>,
+    mv: &CircleMove,
+    axis: &Unit<Vector3<f64>>,
+) -> Result<Trajectory, TrajectoryError> {
+    check_pose(start)?;
+    check_point(&mv.centre, "circle centre")?;
+    check_vector(axis, "circle axis")?;
+    check_finite(mv.max_angle_deg, "circle angle")?;
+    check_speed(mv.speed)?;
+    let p0 = Point3::from(start.translation.vector);
+    let q0 = start.rotation;
+    let n = step_count(mv.max_angle_deg, CIRCLE_STEP_DEG);
+    if n == 0 {
+        return Err(TrajectoryError::AngleBelowOneStep(mv.max_angle_deg));
+    }
+    // δ: the start's offset from the axis line (its component along the axis stays, line 4).
+    let offset = p0 - mv.centre;
+    let along = axis.into_inner() * offset.dot(axis);
+    let delta = offset - along;
+    let mut waypoints = Vec::with_capacity(n + 1);
+    for i in 1..=n {
+        let theta = (i as f64 * CIRCLE_STEP_DEG).to_radians();
+        let turn = UnitQuaternion::from_axis_angle(axis, theta);
+        let position = mv.centre + along + turn * delta;
+        waypoints.push(Waypoint { position, orientation: turn * q0, speed: mv.speed });
+    }
+    let last = waypoints[n - 1];
+    waypoints.push(last);
+    Ok(Trajectory { waypoints })
+}
+
 /// The quaternion exponential of the pure quaternion (0, v): (cos‖v‖, sin‖v‖·v/‖v‖).
 fn exp_pure(v: &Vector3<f64>) -> UnitQuaternion<f64> {
     let angle = v.norm();
@@ -413,6 +453,40 @@ mod tests {
         // sin 5° = 0.08715574274765817.
         assert_point(&t.waypoints[4].position, [0.38263518223330697, 0.0984807753012208, 0.2]);
         assert_quat(&t.waypoints[4].orientation, [0.0, 0.9961946980917455, 0.08715574274765817, 0.0]);
+    }
+
+    #[test]
+    fn circle_about_the_vertical_is_algorithm_2_for_a_downward_tool() {
+        let start = pose([0.4, 0.1, 0.2], DOWN);
+        let mv = CircleMove { centre: Point3::new(0.4, 0.0, 0.0), max_angle_deg: 10.0, speed: 0.05 };
+        let literal = circle(&start, &mv).unwrap();
+        let about = circle_about(&start, &mv, &Vector3::z_axis()).unwrap();
+        assert_eq!(literal.len(), about.len());
+        for (a, b) in literal.waypoints.iter().zip(&about.waypoints) {
+            assert!((a.position - b.position).norm() < TOL);
+            assert!(a.orientation.angle_to(&b.orientation) < 1e-12);
+        }
+    }
+
+    #[test]
+    fn circle_about_a_tilted_axis_turns_the_tool_rigidly_about_it() {
+        // A part axis 15° off the vertical; the tool held any way, 2 cm off the axis line and
+        // 3 cm along it. Every waypoint is the start turned by θₙ about that line.
+        let axis = Unit::new_normalize(Vector3::new(15f64.to_radians().sin(), 0.0, 15f64.to_radians().cos()));
+        let centre = Point3::new(0.5, 0.1, 0.02);
+        let side = axis.cross(&Vector3::y()).normalize();
+        let p0 = centre + axis.into_inner() * 0.03 + side * 0.02;
+        let q0 = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0);
+        let start = Isometry3::from_parts(Translation3::from(p0.coords), q0);
+        let mv = CircleMove { centre, max_angle_deg: 30.0, speed: 0.05 };
+        let t = circle_about(&start, &mv, &axis).unwrap();
+        assert_eq!(t.len(), 16);
+        for (i, w) in t.waypoints.iter().take(15).enumerate() {
+            let turn = UnitQuaternion::from_axis_angle(&axis, ((i + 1) as f64 * 2.0).to_radians());
+            assert!((w.position - (centre + turn * (p0 - centre))).norm() < TOL);
+            assert!(w.orientation.angle_to(&(turn * q0)) < 1e-12);
+        }
+        assert_eq!(t.waypoints[15].position, t.waypoints[14].position);
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! A depth camera over the analytic scene: a pinhole camera casts one ray per pixel, the first
-//! surface it meets is back-projected to a point, depth noise moves the point along its ray,
-//! a fraction of pixels become flying outliers, and normals are estimated from each view's own
-//! points (k-NN PCA, turned towards the camera) as a sensor driver would.
+//! surface it meets is back-projected to a point (surfaces seen nearly edge-on often return
+//! nothing, as on real depth cameras), depth noise moves the point along its ray,
+//! a fraction of pixels become flying outliers, and normals are estimated by k-NN PCA and turned
+//! towards the camera that saw each point, as a point-cloud pipeline does.
 
 use nalgebra::{Matrix3, Point3, Rotation3, Unit, UnitQuaternion, Vector3};
 
@@ -10,6 +11,10 @@ use super::solids::{Object, Ray};
 use crate::geometry::neighbours::NeighbourIndex;
 use crate::geometry::{AffordanceLabel, Pca};
 use cellflow_api::schemas::affordance::ObjectRole;
+
+/// Incidence angles from which a pixel may return no depth, and beyond which none does.
+const GRAZING_FROM_DEG: f64 = 75.0;
+const GRAZING_TO_DEG: f64 = 85.0;
 
 /// A pinhole camera: `world_from_camera` has x right, y down, z forward (the optical axis).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -109,6 +114,14 @@ pub fn render(
                     continue;
                 }
             }
+            // A depth camera gets no return where it sees a surface edge-on: beyond 75° of
+            // incidence the chance of a valid pixel falls to none at 85°.
+            let incidence = hit.normal.dot(&-ray.direction).clamp(-1.0, 1.0).acos().to_degrees();
+            if incidence > GRAZING_FROM_DEG
+                && rng.unit() < (incidence - GRAZING_FROM_DEG) / (GRAZING_TO_DEG - GRAZING_FROM_DEG)
+            {
+                continue;
+            }
             let mut t = hit.t + noise.depth_sigma * rng.normal();
             if rng.chance(noise.outlier_fraction) {
                 t += rng.sign() * rng.uniform(noise.outlier_shift.0, noise.outlier_shift.1);
@@ -127,12 +140,23 @@ pub fn estimate_view_normals(
     viewpoint: &Point3<f64>,
     k: usize,
 ) -> Vec<Option<Unit<Vector3<f64>>>> {
+    estimate_normals_towards(points, &vec![*viewpoint; points.len()], k)
+}
+
+/// [`estimate_view_normals`] for points of several views: each normal is turned towards the
+/// camera of its own point, `viewpoints[i]`.
+pub fn estimate_normals_towards(
+    points: &[Point3<f64>],
+    viewpoints: &[Point3<f64>],
+    k: usize,
+) -> Vec<Option<Unit<Vector3<f64>>>> {
     let index = NeighbourIndex::new(points, k);
     let mut found = Vec::with_capacity(k);
     let mut neighbourhood = Vec::with_capacity(k);
     points
         .iter()
-        .map(|p| {
+        .zip(viewpoints)
+        .map(|(p, viewpoint)| {
             index.nearest(p, k, &mut found);
             neighbourhood.clear();
             neighbourhood.extend(found.iter().map(|&(_, j)| points[j]));

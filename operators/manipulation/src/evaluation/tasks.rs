@@ -9,7 +9,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::random::Rng;
-use super::sensor::{Camera, SensorNoise, estimate_view_normals, render};
+use super::sensor::{Camera, SensorNoise, estimate_normals_towards, render};
 use super::solids::{Object, Placed, Primitive, Solid, Surface, SurfaceLabels, cuboid_face, cylinder_face};
 use crate::contact::ScrewMode;
 use crate::geometry::AffordanceLabel::{self, Grasp, Hammer, None as Plain, Screw};
@@ -125,7 +125,7 @@ pub struct SceneOptions {
     pub outlier_fraction: (f64, f64),
     /// Parts stand tilted up to this (degrees).
     pub max_tilt_deg: f64,
-    /// Neighbours for the per-view normal estimation.
+    /// Neighbours for the normal estimation of the thinned cloud.
     pub normal_k: usize,
     /// Each object keeps at most this many points (the thesis' n_c = 3000).
     pub max_points_per_object: usize,
@@ -562,36 +562,38 @@ pub fn generate(task: Task, view: ViewKind, index: usize, options: &SceneOptions
         ViewKind::Partial => vec![first],
     };
     let objects = [tool_object, part_object];
-    let mut sensed: Vec<(Point3<f64>, Vector3<f64>, ObjectRole, AffordanceLabel)> = Vec::new();
+    // (point, camera, object, label) of every pixel of every camera.
+    let mut sensed: Vec<(Point3<f64>, usize, ObjectRole, AffordanceLabel)> = Vec::new();
     for (k, position) in cameras.iter().enumerate() {
         let camera = Camera::looking_at(*position, centre, options.focal_px, width, height);
         let mut pixels = Rng::for_item(options.seed ^ 0x5eed, task.stream() * 16 + k as u64, index as u64);
-        let view_points = render(&camera, &objects, 0.0, &noise, &mut pixels);
-        let points: Vec<Point3<f64>> = view_points.iter().map(|s| s.point).collect();
-        let normals = estimate_view_normals(&points, position, options.normal_k);
-        for (s, n) in view_points.iter().zip(normals) {
-            if let Some(n) = n {
-                sensed.push((s.point, n.into_inner(), s.role, s.label));
-            }
-        }
+        sensed.extend(
+            render(&camera, &objects, 0.0, &noise, &mut pixels).into_iter().map(|s| (s.point, k, s.role, s.label)),
+        );
     }
-    // Each object keeps at most n_c points: a voxel grid just fine enough for that budget keeps
-    // one point per voxel (as a point-cloud pipeline thins a merged cloud), in a random order.
+    // Each object keeps at most n_c points, drawn at random (as the thesis' model samples its
+    // input); this keeps the share of flying pixels as the camera made it.
     let mut keep = Rng::for_item(options.seed ^ 0xc0ffee, task.stream(), index as u64);
-    let (mut xyz, mut normal, mut label) = (vec![], vec![], vec![]);
+    let mut kept: Vec<usize> = Vec::new();
     for role in [ObjectRole::Tool, ObjectRole::Part] {
-        let mut mine: Vec<usize> = (0..sensed.len()).filter(|&i| sensed[i].2 == role).collect();
-        // A random order, so which point of a voxel survives is random.
-        for i in (1..mine.len()).rev() {
-            mine.swap(i, keep.below(i + 1));
-        }
-        let points: Vec<Point3<f64>> = mine.iter().map(|&i| sensed[i].0).collect();
-        for k in thin_to(&points, options.max_points_per_object) {
-            let (p, n, role, l) = sensed[mine[k]];
-            xyz.push([p.x as f32, p.y as f32, p.z as f32]);
-            normal.push([n.x as f32, n.y as f32, n.z as f32]);
-            label.push(encode_label(role, l));
-        }
+        let mine: Vec<usize> = (0..sensed.len()).filter(|&i| sensed[i].2 == role).collect();
+        kept.extend(keep.subset(mine.len(), options.max_points_per_object).into_iter().map(|k| mine[k]));
+    }
+    // Normals of the thinned cloud by k-NN PCA, each turned towards the camera that saw its
+    // point (the driver knows which one did).
+    let points: Vec<Point3<f64>> = kept.iter().map(|&i| sensed[i].0).collect();
+    let normals = estimate_normals_towards(
+        &points,
+        &kept.iter().map(|&i| cameras[sensed[i].1]).collect::<Vec<_>>(),
+        options.normal_k,
+    );
+    let (mut xyz, mut normal, mut label) = (vec![], vec![], vec![]);
+    for (k, n) in normals.iter().enumerate() {
+        let Some(n) = n else { continue };
+        let (p, _, role, l) = sensed[kept[k]];
+        xyz.push([p.x as f32, p.y as f32, p.z as f32]);
+        normal.push([n.x as f32, n.y as f32, n.z as f32]);
+        label.push(encode_label(role, l));
     }
 
     let tool_rotation = world_from_tool.rotation;
@@ -617,26 +619,4 @@ pub fn generate(task: Task, view: ViewKind, index: usize, options: &SceneOptions
     let grasp = world_from_tool * Point3::new(tool_model.length * 0.25, 0.0, 0.0);
     let world_from_tcp_observed = Isometry3::from_parts(Translation3::from(grasp.coords), rotation);
     Sample { task, view, index, xyz, normal, label, tool, part, world_from_tcp_observed, depth_sigma, outlier_fraction }
-}
-
-/// Indices of at most `budget` of `points`: all of them when they fit, else the first point of
-/// each cell of the finest voxel grid (0.5 mm, growing by 10 %) that leaves no more than that.
-fn thin_to(points: &[Point3<f64>], budget: usize) -> Vec<usize> {
-    if points.len() <= budget {
-        return (0..points.len()).collect();
-    }
-    let mut voxel = 0.0005;
-    loop {
-        let mut seen = std::collections::HashSet::new();
-        let kept: Vec<usize> = (0..points.len())
-            .filter(|&i| {
-                let p = points[i] / voxel;
-                seen.insert([p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64])
-            })
-            .collect();
-        if kept.len() <= budget {
-            return kept;
-        }
-        voxel *= 1.1;
-    }
 }

@@ -2,20 +2,30 @@
 //!
 //! Input is one object's [`AffordanceCloud`]: points (m), unit normals and a per-point
 //! affordance label. [`ObjectElements::extract`] splits the points of one functional affordance
-//! into contact faces by normal angle (eq. 5.26), and computes the centroids (5.27, 5.31), the
-//! midpoint of the contact area (5.32), the principal axis by PCA (5.28–5.30), the face normals
-//! (5.33) with consistent orientation (5.34), and the tangent between two faces (5.35).
+//! into contact faces (eq. 5.26, decided on fitted planes: [`faces`]), and computes the
+//! centroids (5.27, 5.31), the midpoint of the contact area (5.32), the axis (5.28–5.30; for a
+//! part from its functional region: [`axes`]), the face normals (5.33) with consistent
+//! orientation (5.34), and the tangent between two faces (5.35; with the contact centre and a
+//! tool's tip for each kind of contact region: [`structure`]). Fits are robust ([`fit`]) and
+//! every element carries a [`Confidence`]: the evidence it rests on and how far it can be
+//! trusted.
 //!
 //! Degenerate geometry (too few points, coincident or collinear points, an axis that PCA cannot
 //! single out, one face where two are needed) is a [`GeometryError`], never a NaN.
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Unit, Vector3};
 
-pub use cellflow_api::schemas::AffordanceLabel;
+pub use cellflow_api::schemas::{AffordanceLabel, ContactShape};
 
+pub mod axes;
+pub mod faces;
+pub mod fit;
 pub mod labelled_cloud;
 pub mod message;
 pub mod neighbours;
+pub mod structure;
+
+use neighbours::NeighbourIndex;
 
 /// Below this variance (m², i.e. a spread of 0.1 µm) a point set is treated as one point.
 const MIN_SPREAD_M2: f64 = 1e-14;
@@ -25,8 +35,11 @@ const COLLINEAR_RATIO: f64 = 1e-6;
 /// The first PCA eigenvalue must exceed the second by this fraction for the principal axis to
 /// be defined (an isotropic blob has no handle direction).
 const AXIS_SEPARATION: f64 = 1e-6;
-/// Spherical 2-means on normals converges in a handful of rounds; this bounds a pathological case.
-const MAX_CLUSTER_ROUNDS: usize = 64;
+
+/// Neighbours compared by the isolated-point test of [`ObjectElements::extract`].
+const ISOLATION_K: usize = 6;
+/// A point this many times further from its neighbours than they are from theirs is isolated.
+const ISOLATION_RATIO: f64 = 3.0;
 
 /// Why an [`AffordanceCloud`] could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -85,8 +98,7 @@ impl AffordanceCloud {
     /// turned to point away from the cloud's centroid, which orients the outer faces of a
     /// compact object (a hammer face, the two flats of a screwdriver tip, spanner jaws) outwards.
     ///
-    /// Neighbours are found by brute force (O(n²)), which is fine for the 3000-point clouds of
-    /// the thesis (§5.3.1) and keeps this crate free of a spatial index.
+    /// Neighbours come from a grid of cells ([`neighbours`]).
     pub fn estimate_normals(
         points: Vec<Point3<f64>>,
         labels: Vec<AffordanceLabel>,
@@ -98,15 +110,14 @@ impl AffordanceCloud {
             return Err(CloudError::TooFewPoints { k, needed: k, found: points.len() });
         }
         let centroid = mean(points.iter());
-        let mut distances: Vec<(f64, usize)> = Vec::with_capacity(points.len());
+        let index_of = NeighbourIndex::new(&points, k);
+        let mut distances: Vec<(f64, usize)> = Vec::with_capacity(k);
         let mut neighbourhood: Vec<Point3<f64>> = Vec::with_capacity(k);
         let mut normals = Vec::with_capacity(points.len());
         for (index, p) in points.iter().enumerate() {
-            distances.clear();
-            distances.extend(points.iter().enumerate().map(|(j, q)| ((q - p).norm_squared(), j)));
-            distances.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+            index_of.nearest(p, k, &mut distances);
             neighbourhood.clear();
-            neighbourhood.extend(distances[..k].iter().map(|&(_, j)| points[j]));
+            neighbourhood.extend(distances.iter().map(|&(_, j)| points[j]));
             let pca = Pca::of(&neighbourhood).ok_or(CloudError::DegenerateNeighbourhood { index, k })?;
             if pca.eigenvalues[1] < COLLINEAR_RATIO * pca.eigenvalues[0] {
                 return Err(CloudError::DegenerateNeighbourhood { index, k });
@@ -119,6 +130,40 @@ impl AffordanceCloud {
             normals.push(normal);
         }
         Ok(AffordanceCloud { points, normals, labels })
+    }
+
+    /// The cloud without its isolated points: a point whose k-th nearest neighbour is more than
+    /// `ratio` times further than is usual, both around it (the median of its neighbours' own
+    /// k-th distances) and in the cloud (their median over all points), sits apart from the
+    /// surface (a flying pixel between an edge and the background, or a few of them together).
+    /// A cloud sampled sparsely everywhere keeps all its points; one of at most 4·k points is
+    /// kept whole.
+    pub fn without_isolated(&self, k: usize, ratio: f64) -> AffordanceCloud {
+        if self.points.len() <= 4 * k {
+            return self.clone();
+        }
+        let index = NeighbourIndex::new(&self.points, k + 1);
+        let mut found = Vec::with_capacity(k + 1);
+        let mut neighbours: Vec<Vec<usize>> = Vec::with_capacity(self.points.len());
+        let mut reach = Vec::with_capacity(self.points.len());
+        for p in &self.points {
+            index.nearest(p, k + 1, &mut found);
+            reach.push(found.last().map_or(0.0, |e| e.0.sqrt()));
+            neighbours.push(found.iter().skip(1).map(|e| e.1).collect());
+        }
+        let usual = fit::median(&mut reach.clone());
+        let keep: Vec<bool> = (0..self.points.len())
+            .map(|i| {
+                let mut around: Vec<f64> = neighbours[i].iter().map(|&j| reach[j]).collect();
+                reach[i] <= ratio * fit::median(&mut around).min(usual).max(1e-9)
+            })
+            .collect();
+        let pick = |i: usize| keep[i];
+        AffordanceCloud {
+            points: (0..self.points.len()).filter(|&i| pick(i)).map(|i| self.points[i]).collect(),
+            normals: (0..self.points.len()).filter(|&i| pick(i)).map(|i| self.normals[i]).collect(),
+            labels: (0..self.points.len()).filter(|&i| pick(i)).map(|i| self.labels[i]).collect(),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -142,7 +187,7 @@ impl AffordanceCloud {
     }
 
     /// Points and normals of one label, in cloud order.
-    fn select(&self, label: AffordanceLabel) -> (Vec<Point3<f64>>, Vec<Unit<Vector3<f64>>>) {
+    pub(crate) fn select(&self, label: AffordanceLabel) -> (Vec<Point3<f64>>, Vec<Unit<Vector3<f64>>>) {
         self.labels
             .iter()
             .enumerate()
@@ -162,7 +207,7 @@ fn check_points(points: &[Point3<f64>], labels: &[AffordanceLabel]) -> Result<()
     }
 }
 
-fn mean<'a>(points: impl ExactSizeIterator<Item = &'a Point3<f64>>) -> Point3<f64> {
+pub(crate) fn mean<'a>(points: impl ExactSizeIterator<Item = &'a Point3<f64>>) -> Point3<f64> {
     let n = points.len().max(1) as f64;
     Point3::from(points.fold(Vector3::zeros(), |acc, p| acc + p.coords) / n)
 }
@@ -231,6 +276,9 @@ pub enum GeometryError {
     /// The requested label is not a functional affordance.
     #[error("`{0}` is not a functional affordance (expected hammer or screw)")]
     NotFunctional(AffordanceLabel),
+    /// Neither the functional region nor the rest of a part singles out its axis.
+    #[error("{what}: no axis (no head plane, no faces around an axis, no elongated shaft or body)")]
+    NoPartAxis { what: String },
 }
 
 /// Options of [`ObjectElements::extract`].
@@ -238,38 +286,98 @@ pub enum GeometryError {
 pub struct GeometryOptions {
     /// The functional affordance whose points form the contact faces.
     pub function: AffordanceLabel,
-    /// θ_threshold of eq. 5.26 (rad): two normal clusters further apart than this are two faces.
-    /// The thesis gives no value; 60° separates the faces of a box or a spanner (90°, 180°) and
-    /// keeps one noisy flat face whole.
+    /// θ_threshold of eq. 5.26 (rad): two clusters whose *fitted planes* are further apart than
+    /// this are two faces. The thesis gives no value; 30° keeps a hexagon's flats (60°), a box's
+    /// faces (90°) and a flat tool's two sides (180°) apart, and a noisy flat face whole (its
+    /// clusters' planes agree within a few degrees).
     pub face_angle_threshold: f64,
-    /// A normal cluster smaller than this is noise, not a face (and at least 3 points are
-    /// needed for a face normal).
+    /// A cluster smaller than this is noise, not a face (and at least 3 points are needed for a
+    /// face normal).
     pub min_face_points: usize,
+    /// The tolerances element confidences are measured against (thesis Table 5.4 scoring).
+    pub tolerance_deg: f64,
+    pub tolerance_m: f64,
 }
 
 impl GeometryOptions {
     pub fn new(function: AffordanceLabel) -> GeometryOptions {
-        GeometryOptions { function, face_angle_threshold: 60f64.to_radians(), min_face_points: 3 }
+        GeometryOptions {
+            function,
+            face_angle_threshold: 30f64.to_radians(),
+            min_face_points: 3,
+            tolerance_deg: 5.0,
+            tolerance_m: 0.005,
+        }
+    }
+}
+
+/// How far an element can be trusted, and the evidence behind it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Confidence {
+    /// The chance that the element's error is within the tolerance: 1 − exp(−(τ/u)²) for an
+    /// error of RMS `uncertainty` u spread over two axes (a direction's tilt, a point's offset
+    /// across the contact); 1 for elements given without evidence.
+    pub value: f64,
+    /// What the element was computed from (`head plane + shaft line`).
+    pub source: String,
+    pub points: usize,
+    /// RMS uncertainty: degrees for directions, millimetres for points.
+    pub uncertainty: f64,
+}
+
+impl Confidence {
+    /// An element taken at its producer's word (a message without confidences).
+    pub fn given(source: &str) -> Confidence {
+        Confidence { value: 1.0, source: source.to_string(), points: 0, uncertainty: 0.0 }
+    }
+
+    fn from_uncertainty(uncertainty: f64, tolerance: f64, source: &str, points: usize) -> Confidence {
+        let value = if uncertainty <= 0.0 { 1.0 } else { 1.0 - (-(tolerance / uncertainty).powi(2)).exp() };
+        Confidence { value, source: source.to_string(), points, uncertainty }
+    }
+
+    /// A direction with RMS angular uncertainty `sigma` (rad) against `tolerance_deg`.
+    pub fn of_direction(sigma: f64, tolerance_deg: f64, source: &str, points: usize) -> Confidence {
+        Confidence::from_uncertainty(sigma.to_degrees(), tolerance_deg, source, points)
+    }
+
+    /// A point with RMS uncertainty `sigma` (m) against `tolerance_m`.
+    pub fn of_point(sigma: f64, tolerance_m: f64, source: &str, points: usize) -> Confidence {
+        Confidence::from_uncertainty(sigma * 1000.0, tolerance_m * 1000.0, source, points)
+    }
+
+    /// The evidence in words: `head plane + shaft line, 240 points, ±1.3°`.
+    pub fn evidence(&self, unit: &str) -> String {
+        format!("{}, {} points, ±{:.1}{unit}", self.source, self.points, self.uncertainty)
     }
 }
 
 /// One contact face: eqs. 5.31 and 5.33.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ContactFace {
-    /// eq. 5.31.
+    /// eq. 5.31 (of the robust fit's inliers).
     pub centroid: Point3<f64>,
     /// The smallest-eigenvalue eigenvector of the face covariance (eq. 5.33), flipped to agree
     /// with the points' own normals (eq. 5.34), so it points out of the object.
     pub normal: Unit<Vector3<f64>>,
     pub point_count: usize,
+    /// Confidence in the normal.
+    pub confidence: Confidence,
 }
 
 impl ContactFace {
-    /// The face through `points`, oriented like the mean of `normals`.
+    /// A face given by its centroid and normal (no evidence: full confidence).
+    pub fn new(centroid: Point3<f64>, normal: Unit<Vector3<f64>>, point_count: usize) -> ContactFace {
+        ContactFace { centroid, normal, point_count, confidence: Confidence::given("given") }
+    }
+
+    /// The face through `points`, oriented like the mean of `normals`: a robust plane fit
+    /// (eq. 5.33 with weights, see [`fit`]).
     pub fn fit(
         points: &[Point3<f64>],
         normals: &[Unit<Vector3<f64>>],
         what: &str,
+        tolerance_deg: f64,
     ) -> Result<ContactFace, GeometryError> {
         if points.len() < 3 {
             return Err(GeometryError::TooFewPoints { what: what.to_string(), needed: 3, found: points.len() });
@@ -278,73 +386,30 @@ impl ContactFace {
         if pca.eigenvalues[1] < COLLINEAR_RATIO * pca.eigenvalues[0] {
             return Err(GeometryError::CollinearPoints { what: what.to_string() });
         }
+        let plane = fit::fit_plane(points).ok_or_else(|| GeometryError::CollinearPoints { what: what.to_string() })?;
         let mean_normal: Vector3<f64> = normals.iter().map(|n| n.into_inner()).sum();
-        Ok(ContactFace { centroid: pca.centroid, normal: orient(pca.axes[2], &mean_normal), point_count: points.len() })
+        Ok(ContactFace::of_plane(&plane, &mean_normal, points.len(), "face plane", tolerance_deg))
+    }
+
+    fn of_plane(
+        plane: &fit::PlaneFit,
+        outward: &Vector3<f64>,
+        points: usize,
+        source: &str,
+        tolerance_deg: f64,
+    ) -> ContactFace {
+        ContactFace {
+            centroid: plane.centroid,
+            normal: orient(plane.normal, outward),
+            point_count: points,
+            confidence: Confidence::of_direction(plane.normal_sigma(), tolerance_deg, source, points),
+        }
     }
 }
 
 /// eq. 5.34: if a · b < 0, a ← −a.
 pub fn orient(a: Unit<Vector3<f64>>, b: &Vector3<f64>) -> Unit<Vector3<f64>> {
     if a.dot(b) < 0.0 { -a } else { a }
-}
-
-/// eq. 5.26: splits functional points into one or two contact faces by the angle between the
-/// normals of two clusters. The clusters come from spherical 2-means on the unit normals,
-/// seeded with the normal farthest from the mean normal and the normal farthest from that one;
-/// if their mean normals are more than `threshold` (rad) apart, the points are two faces.
-/// Returns index lists into `normals`; one list when the points form one face.
-pub fn split_contact_faces(normals: &[Unit<Vector3<f64>>], threshold: f64, min_face_points: usize) -> Vec<Vec<usize>> {
-    let all: Vec<usize> = (0..normals.len()).collect();
-    if normals.len() < 2 {
-        return vec![all];
-    }
-    let mean: Vector3<f64> = normals.iter().map(|n| n.into_inner()).sum();
-    let seed_a = match Unit::try_new(mean, 1e-9) {
-        Some(m) => farthest(normals, &m),
-        None => normals[0],
-    };
-    let seed_b = farthest(normals, &seed_a);
-    let mut centres = [seed_a, seed_b];
-    let mut assignment = vec![usize::MAX; normals.len()];
-    for _ in 0..MAX_CLUSTER_ROUNDS {
-        let mut changed = false;
-        for (slot, n) in assignment.iter_mut().zip(normals) {
-            let cluster = usize::from(n.dot(&centres[1]) > n.dot(&centres[0]));
-            changed |= *slot != cluster;
-            *slot = cluster;
-        }
-        let mut sums = [Vector3::zeros(); 2];
-        for (cluster, n) in assignment.iter().zip(normals) {
-            sums[*cluster] += n.into_inner();
-        }
-        for (centre, sum) in centres.iter_mut().zip(sums) {
-            if let Some(unit) = Unit::try_new(sum, 1e-12) {
-                *centre = unit;
-            }
-        }
-        if !changed {
-            break;
-        }
-    }
-    let faces: [Vec<usize>; 2] = [0, 1].map(|c| all.iter().copied().filter(|&i| assignment[i] == c).collect());
-    let angle = centres[0].dot(&centres[1]).clamp(-1.0, 1.0).acos();
-    if angle > threshold && faces.iter().all(|f| f.len() >= min_face_points.max(1)) {
-        let [a, b] = faces;
-        vec![a, b]
-    } else {
-        vec![all]
-    }
-}
-
-/// The normal with the smallest dot product with `reference` (first one on ties).
-fn farthest(normals: &[Unit<Vector3<f64>>], reference: &Unit<Vector3<f64>>) -> Unit<Vector3<f64>> {
-    let mut best = normals[0];
-    for n in &normals[1..] {
-        if n.dot(reference) < best.dot(reference) {
-            best = *n;
-        }
-    }
-    best
 }
 
 /// The principal direction v̂₁ of `points` (eqs. 5.28–5.30), sign arbitrary.
@@ -360,6 +425,27 @@ pub fn principal_axis(points: &[Point3<f64>], what: &str) -> Result<Unit<Vector3
     Ok(pca.axes[0])
 }
 
+/// The confidences of an object's elements.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ElementConfidence {
+    pub axis: Confidence,
+    pub contact_centre: Confidence,
+    pub tangent: Option<Confidence>,
+    pub tip: Option<Confidence>,
+}
+
+impl ElementConfidence {
+    /// Elements taken at their producer's word.
+    pub fn given() -> ElementConfidence {
+        ElementConfidence {
+            axis: Confidence::given("given"),
+            contact_centre: Confidence::given("given"),
+            tangent: None,
+            tip: None,
+        }
+    }
+}
+
 /// The key geometric elements of one object (a tool or a part) for one functional affordance.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObjectElements {
@@ -368,57 +454,139 @@ pub struct ObjectElements {
     pub centroid: Point3<f64>,
     /// Centroid of the `grasp` points (eq. 5.27), when the object has any (tools do).
     pub grasp_centroid: Option<Point3<f64>>,
-    /// Principal direction (eqs. 5.28–5.30) of the `grasp` points when there are enough of them
-    /// (the handle direction), else of the whole object (the axis of a bolt or nail); oriented
-    /// by eq. 5.34 to point from the handle (or the centroid) towards the contact area.
+    /// A tool's handle direction (eqs. 5.28–5.30 on the `grasp` points, end faces left out),
+    /// oriented by eq. 5.34 from the handle towards the contact area; a part's axis from its
+    /// functional region ([`axes`]), out of the part through its functional end.
     pub axis: Unit<Vector3<f64>>,
-    /// One or two contact faces (eq. 5.26), each with centroid (5.31) and normal (5.33, 5.34).
+    /// Up to two contact faces (eq. 5.26), each with centroid (5.31) and normal (5.33, 5.34).
     pub faces: Vec<ContactFace>,
-    /// Midpoint of the two face centroids (eq. 5.32), or the one face's centroid.
+    /// Where the contact is made: the midpoint of two faces (eq. 5.32), one face's centroid, or
+    /// as [`ContactShape`] says.
     pub contact_centre: Point3<f64>,
+    /// The tangent across the contact faces (eq. 5.35; [`structure`]).
+    pub tangent: Option<Unit<Vector3<f64>>>,
+    /// A tool's tip, where it enters a part along its axis (a screwdriver's blade).
+    pub tip: Option<Point3<f64>>,
+    /// The distance from the contact centre to each face along the tangent (m).
+    pub half_width: Option<f64>,
+    pub shape: ContactShape,
+    pub confidence: ElementConfidence,
 }
 
 impl ObjectElements {
-    /// Extracts the elements of `cloud` for `options.function`.
+    /// Elements given by their axis and faces (eq. 5.32 for the contact centre, eq. 5.35 for the
+    /// tangent of two faces), with full confidence: for callers that know the geometry.
+    pub fn from_faces(
+        function: AffordanceLabel,
+        centroid: Point3<f64>,
+        grasp_centroid: Option<Point3<f64>>,
+        axis: Unit<Vector3<f64>>,
+        faces: Vec<ContactFace>,
+    ) -> ObjectElements {
+        let contact_centre = match faces.as_slice() {
+            [a, b] => Point3::from((a.centroid.coords + b.centroid.coords) / 2.0), // eq. 5.32
+            [a, ..] => a.centroid,
+            [] => centroid,
+        };
+        let shape = if faces.len() == 2 { ContactShape::Pair } else { ContactShape::Face };
+        ObjectElements {
+            function,
+            centroid,
+            grasp_centroid,
+            axis,
+            faces,
+            contact_centre,
+            tangent: None,
+            tip: None,
+            half_width: None,
+            shape,
+            confidence: ElementConfidence::given(),
+        }
+    }
+
+    /// Extracts the elements of `cloud` for `options.function`. Isolated points are left out
+    /// first ([`AffordanceCloud::without_isolated`]): flying pixels off a small face can form a
+    /// cluster of their own, which no fit on that face's points can tell from a face.
     pub fn extract(cloud: &AffordanceCloud, options: &GeometryOptions) -> Result<ObjectElements, GeometryError> {
         let function = options.function;
         if !function.is_functional() {
             return Err(GeometryError::NotFunctional(function));
         }
+        let cloud = &cloud.without_isolated(ISOLATION_K, ISOLATION_RATIO);
         let what = |s: &str| format!("`{function}` {s}");
         let (points, normals) = cloud.select(function);
         let needed = 3.max(options.min_face_points);
         if points.len() < needed {
             return Err(GeometryError::TooFewPoints { what: what("points"), needed, found: points.len() });
         }
-        let groups = split_contact_faces(&normals, options.face_angle_threshold, options.min_face_points);
-        let mut faces = Vec::with_capacity(groups.len());
-        for (k, group) in groups.iter().enumerate() {
-            let face_points: Vec<Point3<f64>> = group.iter().map(|&i| points[i]).collect();
-            let face_normals: Vec<Unit<Vector3<f64>>> = group.iter().map(|&i| normals[i]).collect();
-            faces.push(ContactFace::fit(&face_points, &face_normals, &what(&format!("face {}", k + 1)))?);
+        let region = structure::Region::new(&points, &normals);
+        let mut faces = faces::segment_faces(&points, &normals, options.face_angle_threshold, options.min_face_points);
+        if faces.is_empty() {
+            // No cluster is a face on its own: the whole region is one (eq. 5.26's "otherwise").
+            let pca = Pca::of(&points).ok_or_else(|| GeometryError::CoincidentPoints { what: what("face 1") })?;
+            if pca.eigenvalues[1] < COLLINEAR_RATIO * pca.eigenvalues[0] {
+                return Err(GeometryError::CollinearPoints { what: what("face 1") });
+            }
+            let all: Vec<usize> = (0..points.len()).collect();
+            faces.extend(faces::face_of(&points, &normals, all));
+            if faces.is_empty() {
+                return Err(GeometryError::CollinearPoints { what: what("face 1") });
+            }
         }
-        let contact_centre = match faces.as_slice() {
-            [a, b] => Point3::from((a.centroid.coords + b.centroid.coords) / 2.0), // eq. 5.32
-            _ => faces[0].centroid,
-        };
 
         let centroid = mean(cloud.points().iter()); // eq. 5.27
-        let (grasp_points, _) = cloud.select(AffordanceLabel::Grasp);
+        let (grasp_points, grasp_normals) = cloud.select(AffordanceLabel::Grasp);
         let grasp_centroid = (!grasp_points.is_empty()).then(|| mean(grasp_points.iter()));
-        let (axis_points, axis_origin, axis_what) = if grasp_points.len() >= 2 {
-            (grasp_points.as_slice(), grasp_centroid.unwrap_or(centroid), "grasp points (handle direction)")
+        let tool = grasp_points.len() >= 2;
+        let axis = if tool {
+            let handle = axes::handle_axis(&grasp_points, &grasp_normals, "grasp points (handle direction)")?;
+            // eq. 5.34 with b = the vector from the handle to the contact area.
+            let from = grasp_centroid.unwrap_or(centroid);
+            let direction = orient(handle.direction, &(region.centroid - from));
+            fit::DirectionEstimate { direction, ..handle }
         } else {
-            (cloud.points(), centroid, "object points (object axis)")
+            axes::part_axis(cloud, function, &region, &faces, options, &what("part axis"))?
         };
-        let axis = principal_axis(axis_points, axis_what)?;
-        // eq. 5.34 with b = the vector from the handle (or centroid) to the contact area.
-        let axis = orient(axis, &(contact_centre - axis_origin));
-        Ok(ObjectElements { function, centroid, grasp_centroid, axis, faces, contact_centre })
+        let axis_confidence = Confidence::of_direction(axis.sigma, options.tolerance_deg, &axis.source, axis.points);
+        let built =
+            structure::build(cloud, function, tool, &points, &normals, &region, &faces, &axis.direction, options);
+        let mut faces = built.faces;
+        if !tool && function == AffordanceLabel::Hammer && built.shape == ContactShape::Face {
+            // A part's struck face is its head, square to its axis (a nail): the axis, resting on
+            // the head plane and the shaft together, is the better normal.
+            if let Some(face) = faces.first_mut()
+                && face.normal.dot(&axis.direction).abs() > 15f64.to_radians().cos()
+            {
+                face.normal = orient(axis.direction, &face.normal);
+                face.confidence = axis_confidence.clone();
+            }
+        }
+        Ok(ObjectElements {
+            function,
+            centroid,
+            grasp_centroid,
+            axis: axis.direction,
+            faces,
+            contact_centre: built.contact_centre,
+            tangent: built.tangent.as_ref().map(|(t, _)| *t),
+            tip: built.tip.as_ref().map(|(p, _)| *p),
+            half_width: built.half_width,
+            shape: built.shape,
+            confidence: ElementConfidence {
+                axis: axis_confidence,
+                contact_centre: built.centre_confidence,
+                tangent: built.tangent.map(|(_, c)| c),
+                tip: built.tip.map(|(_, c)| c),
+            },
+        })
     }
 
-    /// eq. 5.35: t = (c₁ − c₂)/‖c₁ − c₂‖, for objects with two contact faces.
+    /// The tangent across the contact faces: the one extracted ([`structure`]), else eq. 5.35,
+    /// t = (c₁ − c₂)/‖c₁ − c₂‖, from two faces.
     pub fn tangent(&self) -> Result<Unit<Vector3<f64>>, GeometryError> {
+        if let Some(t) = self.tangent {
+            return Ok(t);
+        }
         match self.faces.as_slice() {
             [a, b] => Unit::try_new(a.centroid - b.centroid, 1e-9)
                 .ok_or(GeometryError::CoincidentFaceCentroids { function: self.function }),
@@ -438,7 +606,6 @@ impl ObjectElements {
         }
     }
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;

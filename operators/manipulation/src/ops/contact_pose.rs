@@ -3,8 +3,9 @@
 //! (`contact`), so `manipulation/trajectory` downstream plans through this very contact. The
 //! solver is [`crate::contact`] (via [`crate::task::solve_contact`]).
 //!
-//! Elements for which no contact exists (one face where the screw needs two, parallel axes...)
-//! stop here with an error naming the object and the element, and nothing is sent.
+//! Elements for which no contact exists (one face where the screw needs two, parallel axes...),
+//! or an element the contact rests on whose confidence is below `min_confidence`, stop here
+//! with an error naming the object, the element and its evidence, and nothing is sent.
 
 use cellflow_api::schemas::{ContactMsg, GeometricElementsMsg, Pose, PoseMsg, Structured, StructuredView, type_names};
 use cellflow_api::{
@@ -16,7 +17,7 @@ use super::invalid;
 use crate::contact::ScrewMode;
 use crate::geometry::AffordanceLabel;
 use crate::geometry::message::SceneElements;
-use crate::task::{TaskParams, solve_contact};
+use crate::task::{DEFAULT_MIN_CONFIDENCE, TaskParams, solve_contact};
 
 pub struct ContactPoseOperator {
     /// `None`: the affordance the elements were extracted for.
@@ -56,6 +57,12 @@ impl Operator for ContactPoseOperator {
             "across",
             "screwing: tool plane across the part axis (spanner) or tool axis along it (screwdriver)",
         ))
+        .param(ParamSpec::with_default(
+            "min_confidence",
+            ParamType::Float { min: Some(0.0), max: Some(1.0) },
+            DEFAULT_MIN_CONFIDENCE,
+            "an element the contact rests on with a lower confidence refuses it, naming the element",
+        ))
     }
 
     fn new(params: &Params, _ctx: &InitContext) -> Result<ContactPoseOperator, OperatorError> {
@@ -71,7 +78,13 @@ impl Operator for ContactPoseOperator {
         let screw_mode = ScrewMode::from_name(screw_mode)
             .ok_or_else(|| invalid("screw_mode", format!("`{screw_mode}` is not across or along")))?;
         let gap = params.f64("gap")?;
-        let params = TaskParams { screw_mode, hammer_gap: gap, screw_clearance: gap, ..TaskParams::default() };
+        let params = TaskParams {
+            screw_mode,
+            hammer_gap: gap,
+            screw_clearance: gap,
+            min_confidence: params.f64("min_confidence")?,
+            ..TaskParams::default()
+        };
         Ok(ContactPoseOperator { affordance, params })
     }
 

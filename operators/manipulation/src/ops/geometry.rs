@@ -50,8 +50,8 @@ impl Operator for GeometryOperator {
         .param(ParamSpec::with_default(
             "face_angle_deg",
             ParamType::Float { min: Some(1.0), max: Some(179.0) },
-            60.0,
-            "θ_threshold of eq. 5.26: normal clusters further apart are two faces (degrees)",
+            30.0,
+            "θ_threshold of eq. 5.26: clusters whose fitted planes are further apart are two faces (degrees)",
         ))
         .param(ParamSpec::with_default(
             "min_face_points",

@@ -13,7 +13,7 @@ use cellflow_api::{
 use super::invalid;
 use crate::contact::ScrewMode;
 use crate::geometry::message::SceneElements;
-use crate::task::{Movement, TaskParams, plan_for_elements};
+use crate::task::{DEFAULT_MAX_TILT_DEG, DEFAULT_MIN_CONFIDENCE, Movement, TaskParams, plan_for_elements};
 
 pub struct TrajectoryOperator {
     params: TaskParams,
@@ -56,6 +56,18 @@ impl Operator for TrajectoryOperator {
         .param(ParamSpec::with_default("approach_speed", SPEED, 0.1, "speed of approach and retreat (m/s)"))
         .param(ParamSpec::with_default("standoff", DISTANCE, 0.05, "final straight approach length (m)"))
         .param(ParamSpec::with_default("retreat", DISTANCE, 0.05, "retreat length (m)"))
+        .param(ParamSpec::with_default(
+            "max_tilt_deg",
+            ParamType::Float { min: Some(0.0), max: Some(90.0) },
+            DEFAULT_MAX_TILT_DEG,
+            "the movement follows the part axis up to this tilt from the vertical; beyond, refused (degrees)",
+        ))
+        .param(ParamSpec::with_default(
+            "min_confidence",
+            ParamType::Float { min: Some(0.0), max: Some(1.0) },
+            DEFAULT_MIN_CONFIDENCE,
+            "when this node solves the contact itself: elements below this confidence refuse it",
+        ))
     }
 
     fn new(params: &Params, _ctx: &InitContext) -> Result<TrajectoryOperator, OperatorError> {
@@ -81,6 +93,8 @@ impl Operator for TrajectoryOperator {
                 approach_speed: params.f64("approach_speed")?,
                 standoff: params.f64("standoff")?,
                 retreat: params.f64("retreat")?,
+                max_tilt_deg: params.f64("max_tilt_deg")?,
+                min_confidence: params.f64("min_confidence")?,
             },
         })
     }
