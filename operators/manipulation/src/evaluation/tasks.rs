@@ -123,6 +123,8 @@ pub struct SceneOptions {
     pub depth_sigma: (f64, f64),
     /// Outlier fraction range per sample.
     pub outlier_fraction: (f64, f64),
+    /// Parts stand tilted by at least this (degrees).
+    pub min_tilt_deg: f64,
     /// Parts stand tilted up to this (degrees).
     pub max_tilt_deg: f64,
     /// Neighbours for the normal estimation of the thinned cloud.
@@ -139,6 +141,7 @@ impl Default for SceneOptions {
             seed: 20_250_512,
             depth_sigma: (0.0005, 0.002),
             outlier_fraction: (0.005, 0.02),
+            min_tilt_deg: 0.0,
             max_tilt_deg: 15.0,
             normal_k: 15,
             max_points_per_object: 3000,
@@ -480,7 +483,7 @@ pub fn generate(task: Task, view: ViewKind, index: usize, options: &SceneOptions
     let (tool_model, part_model) = models(task, &mut rng);
 
     // The part stands on the table near the origin, tilted and turned about its axis.
-    let tilt = rng.uniform(0.0, options.max_tilt_deg).to_radians();
+    let tilt = rng.uniform(options.min_tilt_deg, options.max_tilt_deg).to_radians();
     let tilt_about = Vector3::z_axis().cross(&spherical(rng.uniform(0.0, std::f64::consts::TAU), 0.0));
     let part_rotation = UnitQuaternion::from_axis_angle(&Unit::new_normalize(tilt_about), tilt)
         * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.uniform(0.0, std::f64::consts::TAU));

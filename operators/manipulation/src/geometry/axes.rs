@@ -103,14 +103,21 @@ pub fn part_axis(
         // screw's slot lie under it), not one that cuts through it (a shaft's facet).
         let functional: Vec<Point3<f64>> =
             cloud.points().iter().zip(cloud.labels()).filter(|(_, l)| **l == function).map(|(p, _)| *p).collect();
+        // Of the planes with the region behind them, the one the region lies closest to (a
+        // slot lies just under the head's top, a cylinder's side facet is a radius away).
         let near = segment_faces(&points, &normals, options.face_angle_threshold, 10.max(options.min_face_points));
         near.into_iter()
             .filter(|f| f.plane.normal_sigma() < 15f64.to_radians())
-            .find(|f| {
+            .filter(|f| {
                 let behind = functional.iter().filter(|p| f.plane.distance(p) < 2.0 * f.plane.scale).count();
                 behind as f64 >= 0.8 * functional.len() as f64
             })
-            .map(|f| (f.plane.normal, f.plane.normal_sigma(), f.indices.len(), "head plane"))
+            .map(|f| {
+                let mut d: Vec<f64> = functional.iter().map(|p| f.plane.distance(p).abs()).collect();
+                (super::fit::median(&mut d), f)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, f)| (f.plane.normal, f.plane.normal_sigma(), f.indices.len(), "head plane"))
     };
     if let Some((normal, sigma, points, source)) = head {
         outward = Some(normal.into_inner());
