@@ -11,7 +11,8 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use cellflow_api::{
-    InitContext, Operator, OperatorError, OperatorKind, OperatorSpec, Params, PortSpec, PortType, Registry,
+    InitContext, ListLen, Operator, OperatorError, OperatorKind, OperatorSpec, ParamSpec, ParamType, ParamValue,
+    Params, PortSpec, PortType, PoseConvention, Registry,
 };
 use cellflow_engine::diagnostic::DiagnosticKind;
 use cellflow_engine::loader::{GraphSource, load_graph};
@@ -36,9 +37,49 @@ impl Operator for ImageSink {
     }
 }
 
+/// A sink with one parameter of each list type, for the list fixtures (`list_*.yaml`,
+/// `pose_quaternion.yaml`), so they do not depend on which built-in operator uses which type.
+struct Arm;
+
+impl Operator for Arm {
+    fn spec() -> OperatorSpec {
+        let joint = std::f64::consts::TAU;
+        OperatorSpec::new("test/arm", OperatorKind::Sink, "list parameters (golden tests)")
+            .input(PortSpec::new("in", PortType::Any, "anything").optional())
+            .param(ParamSpec::with_default(
+                "joints",
+                ParamType::FloatList { len: ListLen::exactly(6), min: Some(-joint), max: Some(joint) },
+                [0.0; 6],
+                "joint angles (rad)",
+            ))
+            .param(ParamSpec::with_default(
+                "classes",
+                ParamType::StringList { len: ListLen::between(1, 16) },
+                ["floor"],
+                "class names",
+            ))
+            .param(ParamSpec::with_default(
+                "capsules",
+                ParamType::FloatRows { columns: 7, rows: ListLen::any(), min: Some(-5.0), max: Some(5.0) },
+                ParamValue::List(vec![]),
+                "capsules [ax, ay, az, bx, by, bz, radius] (m)",
+            ))
+            .param(ParamSpec::with_default(
+                "tcp",
+                ParamType::Pose(PoseConvention::XyzQuaternion),
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+                "tool centre point in the base frame",
+            ))
+    }
+
+    fn new(_: &Params, _: &InitContext) -> Result<Arm, OperatorError> {
+        Ok(Arm)
+    }
+}
+
 fn registry() -> Registry {
     let mut registry = cellflow_cli::builtin_registry();
-    registry.register::<ImageSink>();
+    registry.register::<ImageSink>().register::<Arm>();
     registry
 }
 
@@ -163,6 +204,39 @@ fn one_file_with_many_problems_reports_them_all() {
             DiagnosticKind::DuplicateKey,
         ]
     );
+}
+
+/// A planned trajectory wired straight to the arm is refused, and the hint names the operator
+/// that produces what the arm takes: the safety gate.
+#[test]
+fn a_trajectory_wired_past_the_gate_is_refused_naming_robot_safety() {
+    let path = repo_root().join("tests/graphs/bad/unchecked_trajectory.yaml");
+    let diagnostics = load_graph(&source(&path), &registry(), &[]).expect_err("the bypass is refused");
+    let mismatch: Vec<_> = diagnostics.iter().filter(|d| d.kind == DiagnosticKind::TypeMismatch).collect();
+    assert_eq!(mismatch.len(), 1, "{}", diagnostics.render_short());
+    let d = mismatch[0];
+    assert!(d.message.contains("input `trajectory` of node `arm`"), "{}", d.message);
+    assert!(d.message.contains("cellflow/CheckedTrajectory"), "{}", d.message);
+    let hint = d.hint.as_deref().unwrap_or_default();
+    assert_eq!(
+        hint,
+        "put `robot/safety` (output `accepted`) in between: it takes cellflow/Trajectory and produces cellflow/CheckedTrajectory"
+    );
+}
+
+/// The gate is the only source of what an arm driver takes.
+#[test]
+fn only_robot_safety_produces_checked_trajectories() {
+    let registry = cellflow_cli::builtin_registry();
+    let producers: Vec<&str> = registry
+        .iter()
+        .filter(|e| e.spec.outputs.iter().any(|p| p.ty == PortType::Named(type_names::CHECKED_TRAJECTORY)))
+        .map(|e| e.spec.name)
+        .collect();
+    assert_eq!(producers, ["robot/safety"]);
+    let arm = registry.get("robot/ur-rtde").expect("the arm driver is registered");
+    let inputs: Vec<&PortType> = arm.spec.inputs.iter().map(|p| &p.ty).collect();
+    assert_eq!(inputs, [&PortType::Named(type_names::CHECKED_TRAJECTORY)]);
 }
 
 #[test]

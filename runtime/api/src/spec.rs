@@ -114,12 +114,14 @@ impl ListLen {
         n >= self.min && self.max.is_none_or(|m| n <= m)
     }
 
-    /// `6 numbers`, `1 to 4 strings`, `any number of rows`.
+    /// `6 numbers`, `1 to 4 strings`, `at least 1 row`, or just `rows` when any number will
+    /// do; `what` is the plural.
     pub fn describe(&self, what: &str) -> String {
+        let counted = |n: usize| if n == 1 { what.strip_suffix('s').unwrap_or(what) } else { what };
         match (self.min, self.max) {
-            (a, Some(b)) if a == b => format!("{a} {what}"),
-            (0, None) => format!("any number of {what}"),
-            (a, None) => format!("at least {a} {what}"),
+            (a, Some(b)) if a == b => format!("{a} {}", counted(a)),
+            (0, None) => what.to_string(),
+            (a, None) => format!("at least {a} {}", counted(a)),
             (a, Some(b)) => format!("{a} to {b} {what}"),
         }
     }
@@ -218,16 +220,14 @@ impl ParamType {
     /// (a list of the right element kinds for the list types).
     pub fn check_range(&self, value: &ParamValue) -> Result<(), String> {
         match (self, value) {
-            (ParamType::Int { min, max }, ParamValue::Int(v)) => {
-                if min.is_some_and(|m| *v < m) || max.is_some_and(|m| *v > m) {
-                    return Err(format!("{v} is outside {}", range_text(min.map(|x| x as f64), max.map(|x| x as f64))));
-                }
+            (ParamType::Int { min, max }, ParamValue::Int(v))
+                if min.is_some_and(|m| *v < m) || max.is_some_and(|m| *v > m) =>
+            {
+                return Err(format!("{v} is outside {}", range_text(min.map(|x| x as f64), max.map(|x| x as f64))));
             }
             (ParamType::Float { min, max }, v) => check_number(v, *min, *max)?,
-            (ParamType::Choice(choices), ParamValue::String(s)) => {
-                if !choices.contains(&s.as_str()) {
-                    return Err(format!("`{s}` is not one of {}", choices.join(", ")));
-                }
+            (ParamType::Choice(choices), ParamValue::String(s)) if !choices.contains(&s.as_str()) => {
+                return Err(format!("`{s}` is not one of {}", choices.join(", ")));
             }
             (ParamType::FloatList { len, min, max }, ParamValue::List(items)) => {
                 check_len(*len, items.len(), "numbers")?;
@@ -286,8 +286,11 @@ fn check_number(v: &ParamValue, min: Option<f64>, max: Option<f64>) -> Result<()
     let Some(x) = v.as_f64() else {
         return Err(format!("{} is not a number", v.type_name()));
     };
-    if !x.is_finite() || min.is_some_and(|m| x < m) || max.is_some_and(|m| x > m) {
-        return Err(format!("{x} is outside {}", range_text(min, max)));
+    if !x.is_finite() {
+        return Err(format!("{x} is not a finite number"));
+    }
+    if min.is_some_and(|m| x < m) || max.is_some_and(|m| x > m) {
+        return Err(format!("{} is outside {}", ParamValue::Float(x), range_text(min, max)));
     }
     Ok(())
 }
@@ -352,6 +355,9 @@ pub struct OperatorSpec {
     pub params: Vec<ParamSpec>,
     /// When set, the operator takes inputs of any name (e.g. `io/write-files`), of this type.
     pub variadic_inputs: Option<PortType>,
+    /// When set, the graph file declares the outputs (`outputs: { NAME: TYPE }`), e.g. a replay
+    /// of whatever a recording holds; [`OperatorSpec::outputs`] is then empty.
+    pub variadic_outputs: bool,
     /// The source file that declares the operator, relative to the workspace root
     /// (`operators/recon/src/ops/tsdf.rs`): where `cellflow ops NAME` sends a reader.
     pub source: &'static str,
@@ -371,6 +377,7 @@ impl OperatorSpec {
             outputs: vec![],
             params: vec![],
             variadic_inputs: None,
+            variadic_outputs: false,
             source,
         }
     }
@@ -389,6 +396,12 @@ impl OperatorSpec {
     /// Accept inputs of any name, each of type `ty`.
     pub fn variadic_inputs(mut self, ty: PortType) -> OperatorSpec {
         self.variadic_inputs = Some(ty);
+        self
+    }
+
+    /// Outputs of any name, each of the type the graph file gives it.
+    pub fn variadic_outputs(mut self) -> OperatorSpec {
+        self.variadic_outputs = true;
         self
     }
 

@@ -18,14 +18,14 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use cellflow_api::QueuePolicy;
-use cellflow_engine::executor::StopSignal;
 use cellflow_engine::shm::{EdgeSpec, InstanceId, ShmDomain, ShmParticipant, ShmReceiver, ShmRecvError, ShmSender};
+use cellflow_engine::stop_signal::StopSignal;
 use cellflow_schemas::{Encoding, Image, ImageView, MessageBuf, MessageLayout, Tick, monotonic_ns};
 use serde::Serialize;
 
 use crate::bench_stats::{Latency, human, summarize};
 
-/// Arrival p50 target at 6 MiB, microseconds (issue 3).
+/// Arrival p50 target at 6 MiB, microseconds.
 const TARGET_P50_US_AT_6MIB: f64 = 20.0;
 /// Queue depth of the latency runs: the default depth of an input port.
 const LATENCY_QUEUE: usize = 4;

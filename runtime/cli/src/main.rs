@@ -5,8 +5,12 @@ mod bench_shm;
 mod bench_stats;
 mod check;
 mod graph;
+mod info;
 mod ops;
+mod record;
+mod replay;
 mod run;
+mod schema;
 mod supervise;
 
 use std::process::ExitCode;
@@ -28,8 +32,14 @@ enum Command {
     Check(check::CheckArgs),
     /// Draw a graph file as Mermaid or Graphviz dot.
     Graph(graph::GraphArgs),
-    /// Run a graph file.
+    /// Print the JSON Schema of graph files (operators, ports, parameters), for editors.
+    Schema(schema::SchemaArgs),
+    /// Run a graph file (`--record OUT.mcap` records it).
     Run(run::RunArgs),
+    /// Replay a recording's native channels into a graph (by default the one it was recorded from).
+    Replay(replay::ReplayArgs),
+    /// Show what an MCAP recording holds: channels, counts, rates, time span.
+    Info(info::InfoArgs),
     /// Measure message-passing latency and throughput.
     Bench(bench::BenchArgs),
     /// The sender process of `bench --cross-process` (started by it).
@@ -49,7 +59,10 @@ fn main() -> ExitCode {
         Command::Ops(args) => ops::main(args),
         Command::Check(args) => check::main(args),
         Command::Graph(args) => graph::main(args),
+        Command::Schema(args) => schema::main(args),
         Command::Run(args) => run::main(args),
+        Command::Replay(args) => replay::main(args),
+        Command::Info(args) => info::main(args),
         Command::Bench(args) => bench::main(args),
         Command::BenchShmSender(args) => bench_shm::sender_main(args),
         Command::ProcessGroup(args) => supervise::group_main(args),

@@ -26,25 +26,25 @@ pub mod stats;
 
 mod control;
 mod node_runner;
-mod stop;
 mod timer;
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use cellflow_api::{InitContext, OperatorError, OperatorKind, Registry};
+use cellflow_api::{InitContext, OperatorError, OperatorKind, PortSpec, PortType, Registry};
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use serde::Serialize;
 
 pub use control::StopHandle;
 pub use edge::{EdgeReceiver, EdgeSendError, EdgeSender, edge};
 pub use events::{ErrorAction, Event, EventSink, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
-pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError};
+pub use outlet::{Outlet, OutletCounters, OutletCounts, OutletError, Tap};
 pub use stats::{
     GraphSnapshot, GraphStats, InputSnapshot, NodeSnapshot, NodeState, NodeStats, OutletSnapshot, Progress,
+    StageProgress,
 };
-pub use stop::StopSignal;
 
 use crate::model::{Graph, InputSource};
 use control::RunControl;
@@ -52,6 +52,10 @@ use node_runner::{NodeEmitter, NodeRunner, OutputWiring, RunnerInput};
 
 /// How long queues may drain after a stop request before they are abandoned.
 pub const DEFAULT_GRACE_PERIOD: Duration = Duration::from_secs(2);
+
+/// The longest grace period a run takes (`cellflow run --grace-period` refuses more); longer
+/// ones are cut to this, so that a deadline computed from one always exists.
+pub const MAX_GRACE_PERIOD: Duration = Duration::from_secs(3_600);
 
 /// How long [`RunningGraph::wait`] still waits, after abandoning queues, for nodes stuck inside
 /// an operator call before it gives up on them (their threads are left to die with the process).
@@ -65,6 +69,8 @@ pub struct Executor<'a> {
     events: EventSink,
     /// (node, output, outlet), in the order they were attached.
     outlets: Vec<(String, String, Box<dyn Outlet>)>,
+    /// (node, output, tap).
+    taps: Vec<(String, String, Box<dyn Tap>)>,
 }
 
 impl<'a> Executor<'a> {
@@ -75,6 +81,7 @@ impl<'a> Executor<'a> {
             grace_period: DEFAULT_GRACE_PERIOD,
             events: Arc::new(|_: &Event| {}),
             outlets: Vec::new(),
+            taps: Vec::new(),
         }
     }
 
@@ -85,9 +92,16 @@ impl<'a> Executor<'a> {
         self
     }
 
-    /// How long queues may drain after a stop request (default [`DEFAULT_GRACE_PERIOD`]).
+    /// Hands every message output `output` of node `node` sends to `tap` as well (a recorder).
+    pub fn tap(mut self, node: &str, output: &str, tap: Box<dyn Tap>) -> Executor<'a> {
+        self.taps.push((node.to_string(), output.to_string(), tap));
+        self
+    }
+
+    /// How long queues may drain after a stop request (default [`DEFAULT_GRACE_PERIOD`], at
+    /// most [`MAX_GRACE_PERIOD`]).
     pub fn grace_period(mut self, grace_period: Duration) -> Executor<'a> {
-        self.grace_period = grace_period;
+        self.grace_period = grace_period.min(MAX_GRACE_PERIOD);
         self
     }
 
@@ -104,7 +118,8 @@ impl<'a> Executor<'a> {
         let started = Instant::now();
         let control = Arc::new(RunControl::new(self.events.clone()));
         let outlets = std::mem::take(&mut self.outlets);
-        let mut plan = self.plan(&control, started, outlets)?;
+        let taps = std::mem::take(&mut self.taps);
+        let mut plan = self.plan(&control, started, outlets, taps)?;
 
         let (done_tx, done_rx) = crossbeam_channel::unbounded::<usize>();
         let mut timer_threads = Vec::new();
@@ -151,6 +166,7 @@ impl<'a> Executor<'a> {
         control: &Arc<RunControl>,
         started: Instant,
         outlets: Vec<(String, String, Box<dyn Outlet>)>,
+        taps: Vec<(String, String, Box<dyn Tap>)>,
     ) -> Result<Plan, StartError> {
         let graph = self.graph;
         let mut failures = Vec::new();
@@ -168,10 +184,31 @@ impl<'a> Executor<'a> {
                 node_id: node.id.clone(),
                 input_names: node.inputs.iter().map(|i| i.name.clone()).collect(),
             };
-            match entry.build(&node.params, &ctx) {
-                Ok(operator) => built.push(Some((operator, entry.spec.kind, entry.spec.outputs.clone()))),
-                Err(error) => {
+            // A constructor is operator code like `on_input`: a panic in it is reported with the
+            // node, and the graph does not start, instead of taking the process down.
+            match catch_unwind(AssertUnwindSafe(|| entry.build(&node.params, &ctx))) {
+                Ok(Ok(operator)) => {
+                    let outputs = if entry.spec.variadic_outputs {
+                        // Outputs the graph file declared: their names and types become ports.
+                        node.outputs
+                            .iter()
+                            .map(|o| {
+                                let ty = PortType::Named(crate::model::intern(&o.type_name));
+                                PortSpec::new(crate::model::intern(&o.name), ty, "declared in the graph file")
+                            })
+                            .collect()
+                    } else {
+                        entry.spec.outputs.clone()
+                    };
+                    built.push(Some((operator, entry.spec.kind, outputs)))
+                }
+                Ok(Err(error)) => {
                     failures.push(NodeStartError::Build { node: node.id.clone(), op: node.op.clone(), error });
+                    built.push(None);
+                }
+                Err(payload) => {
+                    let panic = node_runner::panic_text(payload.as_ref());
+                    failures.push(NodeStartError::BuildPanicked { node: node.id.clone(), op: node.op.clone(), panic });
                     built.push(None);
                 }
             }
@@ -230,20 +267,39 @@ impl<'a> Executor<'a> {
                 None => failures.push(NodeStartError::UnknownOutlet { node, output, edge: outlet.edge().to_string() }),
             }
         }
+        let mut wired_taps: Vec<Vec<Vec<Box<dyn Tap>>>> =
+            senders.iter().map(|outputs| outputs.iter().map(|_| Vec::new()).collect()).collect();
+        for (node, output, tap) in taps {
+            let slot = graph.node_index(&node).and_then(|p| {
+                let (_, _, ports) = built[p].as_ref()?;
+                Some((p, ports.iter().position(|port| port.name == output)?))
+            });
+            match slot {
+                Some((p, o)) => wired_taps[p][o].push(tap),
+                None if graph.node_index(&node).is_some_and(|p| built[p].is_none()) => {}
+                None => failures.push(NodeStartError::UnknownOutlet { node, output, edge: "record".to_string() }),
+            }
+        }
         if !failures.is_empty() {
             return Err(StartError::Nodes(failures));
         }
 
         let mut runners = Vec::with_capacity(graph.nodes.len());
         let mut stats = Vec::with_capacity(graph.nodes.len());
-        let parts = graph.nodes.iter().zip(built).zip(senders.into_iter().zip(wired_outlets)).zip(receivers);
-        for (((node, built), (edges, outlets)), inputs) in parts {
+        let wired = senders.into_iter().zip(wired_outlets).zip(wired_taps);
+        let parts = graph.nodes.iter().zip(built).zip(wired).zip(receivers);
+        for (((node, built), ((edges, outlets), taps)), inputs) in parts {
             // Every node was built: plan() returned above with the failures otherwise.
             let Some((operator, kind, output_ports)) = built else { continue };
             let outputs: Vec<OutputWiring> = output_ports
                 .iter()
-                .zip(edges.into_iter().zip(outlets))
-                .map(|(port, (edges, outlets))| OutputWiring { name: port.name.to_string(), edges, outlets })
+                .zip(edges.into_iter().zip(outlets).zip(taps))
+                .map(|(port, ((edges, outlets), taps))| OutputWiring {
+                    name: port.name.to_string(),
+                    edges,
+                    taps,
+                    outlets,
+                })
                 .collect();
             let node_stats = Arc::new(NodeStats::new(
                 &node.id,
@@ -494,6 +550,9 @@ pub enum NodeStartError {
     /// The operator's constructor failed (a file that does not exist, a bad parameter combination).
     #[error("node `{node}` ({op}): {error}")]
     Build { node: String, op: String, error: OperatorError },
+    /// The operator's constructor panicked: a bug in the operator, caught and reported.
+    #[error("node `{node}` ({op}) panicked while it was built: {panic}")]
+    BuildPanicked { node: String, op: String, panic: String },
     #[error("node `{node}`: input `{input}` reads `{from}`, which no node provides")]
     MissingSource { node: String, input: String, from: String },
     /// An edge to another process was attached to an output that does not exist.
@@ -506,6 +565,7 @@ impl NodeStartError {
         match self {
             NodeStartError::UnknownOperator { node, .. }
             | NodeStartError::Build { node, .. }
+            | NodeStartError::BuildPanicked { node, .. }
             | NodeStartError::MissingSource { node, .. }
             | NodeStartError::UnknownOutlet { node, .. } => node,
         }

@@ -5,16 +5,15 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use cellflow_api::{
-    InitContext, Operator, OperatorError, OperatorKind, OperatorSpec, ParamSpec, ParamType, ParamValue, Params,
-    PortSpec, PortType, QueuePolicy, Registry,
+    InitContext, ListLen, Operator, OperatorError, OperatorKind, OperatorSpec, ParamSpec, ParamType, ParamValue,
+    Params, PortSpec, PortType, PoseConvention, QueuePolicy, Registry,
 };
 use cellflow_schemas::type_names;
 
 use super::{GraphSource, load_graph};
 use crate::diagnostic::{DiagnosticKind, Diagnostics, OVERRIDE_FILE};
-use crate::model::{ErrorPolicy, Graph, InputSource};
+use crate::model::{Backoff, ErrorPolicy, Graph, InputSource, RestartPolicy};
 use crate::overrides::Override;
-use crate::supervisor::{Backoff, RestartPolicy};
 
 macro_rules! fake_operator {
     ($ty:ident, $spec:expr) => {
@@ -56,6 +55,14 @@ fake_operator!(
 );
 
 fake_operator!(
+    FakeLoop,
+    OperatorSpec::new("test/loop", OperatorKind::Transform, "clouds back to label images")
+        .input(PortSpec::new("cloud", PortType::Named(type_names::POINT_CLOUD), "points"))
+        .output(PortSpec::new("image", PortType::Named(type_names::IMAGE), "labels"))
+        .output(PortSpec::new("cloud", PortType::Named(type_names::POINT_CLOUD), "the points again"))
+);
+
+fake_operator!(
     FakePass,
     OperatorSpec::new("test/pass", OperatorKind::Transform, "passes messages through")
         .input(PortSpec::new("in", PortType::Any, "anything"))
@@ -76,11 +83,31 @@ fake_operator!(
         .param(ParamSpec::with_default("label", ParamType::String, "", "prefix"))
 );
 
+fake_operator!(
+    FakeArm,
+    OperatorSpec::new("test/arm", OperatorKind::Sink, "list parameters")
+        .input(PortSpec::new("in", PortType::Any, "anything").optional())
+        .param(ParamSpec::with_default(
+            "joints",
+            ParamType::FloatList { len: ListLen::exactly(3), min: Some(-3.0), max: Some(3.0) },
+            [0.0, 0.0, 0.0],
+            "rad"
+        ))
+        .param(ParamSpec::with_default(
+            "tcp",
+            ParamType::Pose(PoseConvention::XyzQuaternion),
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            "m"
+        ))
+);
+
 fn registry() -> Registry {
     let mut registry = Registry::new();
     registry
+        .register::<FakeArm>()
         .register::<FakeCamera>()
         .register::<FakeCloud>()
+        .register::<FakeLoop>()
         .register::<FakePass>()
         .register::<FakeTicker>()
         .register::<FakeSink>();
@@ -218,16 +245,10 @@ fn unknown_fields_suggest_the_nearest_one() {
 
 #[test]
 fn reserved_fields_are_not_supported_yet() {
-    let text = "graph: x\nrecord: { path: a.mcap }\nnodes:\n  a:\n    op: test/sink\n    machine: m\n";
+    let text = "graph: x\nnodes:\n  a:\n    op: test/sink\n    machine: m\n";
     let diagnostics = load(text).expect_err("problems");
     let found: Vec<_> = diagnostics.iter().map(|d| (d.kind, d.line, d.message.as_str())).collect();
-    assert_eq!(
-        found,
-        [
-            (DiagnosticKind::UnsupportedField, 2, "field `record` is not supported yet"),
-            (DiagnosticKind::UnsupportedField, 6, "field `machine` is not supported yet"),
-        ]
-    );
+    assert_eq!(found, [(DiagnosticKind::UnsupportedField, 5, "field `machine` is not supported yet")]);
 }
 
 #[test]
@@ -450,6 +471,40 @@ nodes:
 }
 
 #[test]
+fn a_cycle_through_a_latest_input_is_a_feedback_edge() {
+    // `c` feeds `a` back; the edge marked `latest` is the only way the cycle is accepted.
+    let text = "\
+graph: x
+nodes:
+  cam: { op: test/camera, params: { path: seq } }
+  a: { op: test/cloud, inputs: { frame: cam.rgbd, labels: { from: b.image, policy: latest } } }
+  b: { op: test/loop, inputs: { cloud: a.cloud } }
+";
+    let graph = load(text).unwrap_or_else(|d| panic!("{}", d.render_short()));
+    let ids: Vec<&str> = graph.nodes.iter().map(|n| n.id.as_str()).collect();
+    assert_eq!(ids, ["cam", "a", "b"], "the feedback edge is left out of the order");
+    let labels = graph.nodes[1].inputs.iter().find(|i| i.name == "labels").unwrap();
+    assert!(labels.feedback);
+    assert_eq!((labels.queue, labels.policy), (1, QueuePolicy::DropOldest));
+    assert_eq!(labels.type_name, type_names::IMAGE);
+    assert!(!graph.nodes[1].inputs.iter().find(|i| i.name == "frame").unwrap().feedback);
+    // Unmarked, the same wiring is a cycle; the hint says how to mark it.
+    let diagnostics = load(&text.replace(", policy: latest", "")).expect_err("a cycle");
+    let d = diagnostics.iter().find(|d| d.kind == DiagnosticKind::Cycle).expect("the cycle");
+    assert_eq!(d.message, "the inputs form a cycle: a -> b -> a");
+    assert!(d.hint.as_deref().unwrap_or_default().contains("policy: latest"), "{:?}", d.hint);
+    // A feedback edge holds one message: another depth is an error; and its type is checked.
+    let diagnostics = load(&text.replace("policy: latest", "policy: latest, queue: 3")).expect_err("depth");
+    assert!(diagnostics.iter().any(|d| d.message == "input `labels` has `policy: latest` and `queue: 3`"));
+    let diagnostics = load(&text.replace("b.image", "b.cloud")).expect_err("type");
+    assert!(
+        diagnostics.iter().any(|d| d.kind == DiagnosticKind::TypeMismatch && d.message.contains("`b.cloud`")),
+        "{}",
+        diagnostics.render_short()
+    );
+}
+
+#[test]
 fn malformed_values_are_reported() {
     let text = "\
 graph: x
@@ -576,4 +631,32 @@ fn spin_us_out_of_range_is_an_invalid_value() {
     let (kind, line, _, message) = single(&text);
     assert_eq!((kind, line), (DiagnosticKind::InvalidValue, 14));
     assert!(message.contains("`spin_us` should be an integer from 0 to 1000000"), "{message}");
+}
+
+#[test]
+fn list_parameters_are_sequences_in_the_file_and_after_set() {
+    let text = "graph: x\nnodes:\n  arm:\n    op: test/arm\n    params:\n      joints:\n        - 0.5\n        - -1\n        - 2\n";
+    let graph = load(text).unwrap_or_else(|d| panic!("{}", d.render_short()));
+    assert_eq!(graph.nodes[0].params.get("joints"), Some(&ParamValue::from([0.5, -1.0, 2.0])));
+
+    let graph = load_with(text, &["arm.joints=[1, 2, 3]"]).unwrap_or_else(|d| panic!("{}", d.render_short()));
+    assert_eq!(graph.nodes[0].params.get("joints"), Some(&ParamValue::from([1.0, 2.0, 3.0])));
+
+    // A problem inside the list points at the element, in the file and in the `--set` argument.
+    let bad = text.replace("- -1", "- -7");
+    assert_eq!(problems(load(&bad)), [(DiagnosticKind::ParamRange, 8, 11)]);
+    let diagnostics = load_with(text, &["arm.joints=[1, x, 3]", "arm.joints=[1, 2]"]).expect_err("problems");
+    let found: Vec<_> = diagnostics.iter().map(|d| (d.line, d.column, d.len, d.message.as_str())).collect();
+    assert_eq!(
+        found,
+        [
+            (
+                1,
+                16,
+                1,
+                "`--set`: parameter `joints` of node `arm` should be a list of numbers, but element 2 of 3 is a string"
+            ),
+            (2, 12, 6, "`--set`: parameter `joints` of node `arm` has 2 numbers, expected 3 numbers"),
+        ]
+    );
 }

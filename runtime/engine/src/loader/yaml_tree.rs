@@ -35,6 +35,14 @@ impl Position {
     }
 }
 
+/// A value read out of the tree (a node id, an operator name, a restart policy) and where it
+/// was written, so that later passes can still point at it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Located<T> {
+    pub value: T,
+    pub pos: Position,
+}
+
 /// One YAML value with its position.
 #[derive(Clone, Debug, PartialEq)]
 pub struct YamlNode {
@@ -72,6 +80,15 @@ impl YamlValue {
 }
 
 impl YamlNode {
+    /// A number as a message quotes it (`-1`, `2.5`, `1e300`), or the kind of anything else.
+    pub fn shown(&self) -> String {
+        match &self.value {
+            YamlValue::Int(v) => v.to_string(),
+            YamlValue::Float(v) => cellflow_api::ParamValue::Float(*v).to_string(),
+            other => other.kind_name().to_string(),
+        }
+    }
+
     pub fn as_str(&self) -> Option<&str> {
         match &self.value {
             YamlValue::String(s) => Some(s),
