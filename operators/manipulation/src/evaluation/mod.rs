@@ -294,4 +294,32 @@ mod tests {
             assert_eq!(outcome.passed(&tolerance), [true; 3], "#{index}: {outcome:?}");
         }
     }
+
+    #[test]
+    fn a_partial_view_of_a_hexagon_head_is_fitted_as_a_prism() {
+        // One camera sees one to three flats of a bolt head, and the top plane's points pull the
+        // region's centroid towards the seen side: the flats still face outwards from it, so the
+        // head is fitted as a regular polygon whose centre lies on the bolt's axis (it was once
+        // taken for a thin region, its centre on the seen flats, 5–10 mm off).
+        let options = SceneOptions::default();
+        for index in [0, 4, 5, 8] {
+            let s = generate(Task::SpannerBolt, ViewKind::Partial, index, &options);
+            let points = LabelledPoints { xyz: &s.xyz, normal: Some(&s.normal), label: Some(&s.label) };
+            let options = LabelledCloudOptions { geometry: GeometryOptions::new(s.task.function()), normal_k: 10 };
+            let (_, part) = tool_and_part_elements(&points, &options).expect("elements");
+            assert_eq!(part.shape, crate::geometry::ContactShape::Prism, "#{index}");
+            assert!(part.half_width.is_some(), "#{index}: no half width");
+            let off = (part.contact_centre - s.part.contact).norm();
+            assert!(off < 0.002, "#{index}: centre {:.1} mm off the bolt's", off * 1000.0);
+        }
+    }
+
+    #[test]
+    fn a_bounded_set_meets_the_stage_success_bars() {
+        // A small slice of the `ch5_eval` set (its full size is the example's): average stage
+        // success with true labels at least 90 % on full views and 80 % on partial ones.
+        let score = run_set(&SceneOptions::default(), 4, &Tolerance::default());
+        let (full, partial) = (score.stage_average(ViewKind::Full), score.stage_average(ViewKind::Partial));
+        assert!(full >= 0.90 && partial >= 0.80, "full {full:.3}, partial {partial:.3}\n{}", score.table());
+    }
 }

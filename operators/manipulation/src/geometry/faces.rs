@@ -255,7 +255,8 @@ fn fit_clusters(
     labels: &[usize],
     min_points: usize,
 ) -> Vec<Face> {
-    let clusters = labels.iter().copied().max().map_or(0, |m| m + 1);
+    // Points left out by `reassign` carry `usize::MAX`; they belong to no cluster.
+    let clusters = labels.iter().filter(|l| **l != usize::MAX).copied().max().map_or(0, |m| m + 1);
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); clusters];
     for (i, &l) in labels.iter().enumerate() {
         if l < clusters {

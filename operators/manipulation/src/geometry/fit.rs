@@ -137,28 +137,37 @@ pub fn fit_plane(points: &[Point3<f64>]) -> Option<PlaneFit> {
     fit_plane_near(points, None)
 }
 
-/// [`fit_plane`], also started from the plane through the points' median with normal `hint`
-/// (the points' own mean normal): a thin strip with a few outliers can lead least squares, and
-/// IRLS from there, to a plane tilted about the strip's long axis. Of the two fits the one with
-/// the smaller residual scale is kept.
+/// [`fit_plane`], started from several planes, of which the fit with the smallest residual scale
+/// is kept: the least-squares plane, and a plane through the points' coordinate-wise median
+/// with normal `hint` (the points' own mean normal), or without a hint one with each principal
+/// axis as normal. IRLS is a
+/// local method: a thin strip with a few outliers can lead least squares, and IRLS from there,
+/// to a plane tilted about the strip's long axis, and a column of flying pixels over a small
+/// patch can pull it upright; one of the other starts lies in the true plane's basin.
 pub fn fit_plane_near(points: &[Point3<f64>], hint: Option<&Unit<Vector3<f64>>>) -> Option<PlaneFit> {
     if points.len() < 3 {
         return None;
     }
     let pca = WeightedPca::of(points, None)?;
-    let from_pca = irls_plane(points, pca.centroid, pca.axes[2]);
-    let from_hint = hint.and_then(|n| {
-        let mut c = [0.0; 3];
-        for (axis, value) in c.iter_mut().enumerate() {
-            let mut v: Vec<f64> = points.iter().map(|p| p[axis]).collect();
-            *value = median(&mut v);
-        }
-        irls_plane(points, Point3::from(c), *n)
-    });
-    match (from_pca, from_hint) {
-        (Some(a), Some(b)) => Some(if b.scale < a.scale { b } else { a }),
-        (a, b) => a.or(b),
+    let mut c = [0.0; 3];
+    for (axis, value) in c.iter_mut().enumerate() {
+        let mut v: Vec<f64> = points.iter().map(|p| p[axis]).collect();
+        *value = median(&mut v);
     }
+    let median_point = Point3::from(c);
+    // With a hint, the hint is the second start; without one, each principal axis.
+    let others: Vec<Unit<Vector3<f64>>> = match hint {
+        Some(n) => vec![*n],
+        None => pca.axes.to_vec(),
+    };
+    let starts = std::iter::once((pca.centroid, pca.axes[2])).chain(others.into_iter().map(|n| (median_point, n)));
+    starts.filter_map(|(centre, normal)| irls_plane(points, centre, normal)).fold(
+        None,
+        |best: Option<PlaneFit>, fit| match best {
+            Some(b) if b.scale <= fit.scale => Some(b),
+            _ => Some(fit),
+        },
+    )
 }
 
 fn irls_plane(points: &[Point3<f64>], centroid: Point3<f64>, normal: Unit<Vector3<f64>>) -> Option<PlaneFit> {
@@ -328,7 +337,8 @@ mod tests {
         let robust = fit_plane(&points).unwrap();
         let tilt = |n: &Unit<Vector3<f64>>| n.z.abs().acos().to_degrees();
         assert!(tilt(&plain.axes[2]) > 20.0, "least squares is pulled over: {}", tilt(&plain.axes[2]));
-        assert!(tilt(&robust.normal) < 3.0, "{}", tilt(&robust.normal));
+        // Within 3 σ of the fit's own normal uncertainty (about 1.4°, checked below).
+        assert!(tilt(&robust.normal) < 3.0 * robust.normal_sigma().to_degrees(), "{}", tilt(&robust.normal));
         assert!((robust.scale - 0.001).abs() < 0.0003, "{}", robust.scale);
         // σ/√(N·λ) for N = 400, λ = (1 cm)²/12 per axis: about 1.4°; a 1-σ bound holds loosely.
         let sigma = robust.normal_sigma().to_degrees();

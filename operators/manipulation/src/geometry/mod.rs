@@ -512,10 +512,29 @@ impl ObjectElements {
         if !function.is_functional() {
             return Err(GeometryError::NotFunctional(function));
         }
-        let cloud = &cloud.without_isolated(ISOLATION_K, ISOLATION_RATIO);
         let what = |s: &str| format!("`{function}` {s}");
-        let (points, normals) = cloud.select(function);
         let needed = 3.max(options.min_face_points);
+        // Too few labelled points is said with the count the caller sent, before isolated
+        // points are dropped.
+        let labelled = cloud.labels().iter().filter(|l| **l == function).count();
+        if labelled < needed {
+            return Err(GeometryError::TooFewPoints { what: what("points"), needed, found: labelled });
+        }
+        let sent_grasp = cloud.select(AffordanceLabel::Grasp);
+        // A functional region sampled much more sparsely than the rest of the cloud looks
+        // isolated as a whole; then it is read as sent (its fits drop outliers themselves).
+        let filtered = cloud.without_isolated(ISOLATION_K, ISOLATION_RATIO);
+        let (points, normals) = match filtered.select(function) {
+            (p, n) if p.len() >= needed => (p, n),
+            _ => cloud.select(function),
+        };
+        let cloud = &filtered;
+        // Whether this is a tool is read from the labels as sent. A handle sampled much more
+        // sparsely than the functional region looks isolated next to it as a whole; then its
+        // points as sent are used (the handle's line fit drops outliers itself).
+        let filtered_grasp = cloud.select(AffordanceLabel::Grasp);
+        let (grasp_points, grasp_normals) =
+            if filtered_grasp.0.len() >= 3 || sent_grasp.0.len() < 3 { filtered_grasp } else { sent_grasp };
         if points.len() < needed {
             return Err(GeometryError::TooFewPoints { what: what("points"), needed, found: points.len() });
         }
@@ -535,7 +554,6 @@ impl ObjectElements {
         }
 
         let centroid = mean(cloud.points().iter()); // eq. 5.27
-        let (grasp_points, grasp_normals) = cloud.select(AffordanceLabel::Grasp);
         let grasp_centroid = (!grasp_points.is_empty()).then(|| mean(grasp_points.iter()));
         let tool = grasp_points.len() >= 2;
         let axis = if tool {

@@ -269,8 +269,8 @@ pub fn build(
     // Faces around the axis that are not all parallel: a prism (a hexagon head).
     // A part whose side faces look outwards, well away from the region's middle, is a prism (a
     // hexagon head): one regular polygon fitted to all its side points at once.
-    let outer = !side.is_empty()
-        && side.iter().all(|f| f.plane.normal.dot(&(f.plane.centroid - region.centroid)) > 0.25 * region.radius);
+    let outer =
+        !side.is_empty() && side.iter().all(|f| f.plane.normal.dot(&(f.plane.centroid - region.centroid)) > 0.0);
     if !tool && outer {
         let initial = prism(&side, axis, tol, options.tolerance_m, noise);
         if let Some(built) =
