@@ -8,7 +8,9 @@
 //! with its face sideways, the contact turn takes the UR5 wrist through θ₅ = 0, where wrist 3
 //! would flip by π, and the gate refuses it.
 
-use cellflow_manipulation::geometry::{AffordanceLabel, ContactFace, ObjectElements};
+use cellflow_manipulation::geometry::{
+    AffordanceLabel, Confidence, ContactFace, ContactShape, ElementConfidence, ObjectElements,
+};
 use cellflow_manipulation::task::{TaskParams, plan};
 use cellflow_robot::kinematics::{Joints, UR5};
 use cellflow_robot::safety::{RefusalReason, SafetyGate, SafetyLimits};
@@ -36,16 +38,32 @@ fn planned_hammering(face_normal: [f64; 3]) -> cellflow_schemas::Trajectory {
             centroid: face_centre,
             normal: Unit::new_normalize(Vector3::from(face_normal)),
             point_count: 20,
+            confidence: Confidence::given("test face"),
         }],
         contact_centre: face_centre,
+        tangent: None,
+        tip: None,
+        half_width: None,
+        shape: ContactShape::Face,
+        confidence: ElementConfidence::given(),
     };
     let part = ObjectElements {
         function: AffordanceLabel::Hammer,
         centroid: nail,
         grasp_centroid: None,
         axis: unit(0.0, 0.0, 1.0),
-        faces: vec![ContactFace { centroid: nail, normal: unit(0.0, 0.0, 1.0), point_count: 20 }],
+        faces: vec![ContactFace {
+            centroid: nail,
+            normal: unit(0.0, 0.0, 1.0),
+            point_count: 20,
+            confidence: Confidence::given("test face"),
+        }],
         contact_centre: nail,
+        tangent: None,
+        tip: None,
+        half_width: None,
+        shape: ContactShape::Face,
+        confidence: ElementConfidence::given(),
     };
     let motion = plan(AffordanceLabel::Hammer, &tool, &part, &tcp, &TaskParams::default()).unwrap();
     let json = serde_json::to_string(&TrajectoryMsg::from_trajectory("world", &motion.tcp_trajectory)).unwrap();
