@@ -60,6 +60,16 @@ impl<'a> NeighbourIndex<'a> {
         let centre = key(query, self.cell);
         let mut ring = 0i64;
         loop {
+            // Far from the cloud (a query off it, or k near the cloud's size with far outliers)
+            // a shell holds more cells than the grid has occupied: compare every point instead.
+            let side = (2 * ring + 1) as usize;
+            if ring > 0 && side * side * side > 8 * self.cells.len() {
+                out.clear();
+                out.extend(self.points.iter().enumerate().map(|(j, p)| ((p - query).norm_squared(), j)));
+                out.sort_by(|a, b| a.0.total_cmp(&b.0));
+                out.truncate(k);
+                return;
+            }
             for dx in -ring..=ring {
                 for dy in -ring..=ring {
                     for dz in -ring..=ring {
