@@ -55,7 +55,9 @@ pub use checked_trajectory::{
 pub use clock::monotonic_ns;
 pub use encoded_image::{EncodedImage, EncodedImageView, ImageFormat};
 pub use fields::{FieldError, PoseMsg};
-pub use geometric_elements::{ContactMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg};
+pub use geometric_elements::{
+    ConfidenceMsg, ContactMsg, ContactShape, ElementConfidenceMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg,
+};
 pub use image::{Encoding, Image, ImageMeta, ImageRef, ImageView};
 pub use kind::{MessageKind, type_names};
 pub use mark_set::{

@@ -8,15 +8,18 @@
 //! a circular one first slides onto the part (pre-contact → contact) and turns there. The
 //! retreat leaves straight out of the part.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use crate::contact::{self, ContactPose, ContactPoseError, ScrewMode};
 use crate::geometry::message::SceneElements;
 use crate::geometry::{AffordanceLabel, ObjectElements};
 use crate::trajectory::{self, CircleMove, StraightMove, Trajectory, TrajectoryError};
 
-/// Algorithm 2 turns about the world z axis; a part axis further than this from it is refused.
-pub const MAX_CIRCLE_AXIS_TILT_DEG: f64 = 5.0;
+/// The default limit on a part's tilt from the world's vertical: Algorithms 1 and 2 follow the
+/// part's axis up to this, a part tilted further is refused (parts sit tilted by 10° and more).
+pub const DEFAULT_MAX_TILT_DEG: f64 = 20.0;
+/// The default confidence below which an element refuses the contact.
+pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.5;
 
 /// The movement affordance (§5.2.4): `straight` for hammering, `circle` for screwing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -62,6 +65,10 @@ pub struct TaskParams {
     pub standoff: f64,
     /// Length of the retreat.
     pub retreat: f64,
+    /// A part whose axis is tilted more than this (degrees) from the vertical is refused.
+    pub max_tilt_deg: f64,
+    /// Elements with a lower confidence refuse the contact ([`contact::check_confidence`]).
+    pub min_confidence: f64,
 }
 
 impl Default for TaskParams {
@@ -77,6 +84,8 @@ impl Default for TaskParams {
             approach_speed: 0.1,
             standoff: 0.05,
             retreat: 0.05,
+            max_tilt_deg: DEFAULT_MAX_TILT_DEG,
+            min_confidence: DEFAULT_MIN_CONFIDENCE,
         }
     }
 }
@@ -89,17 +98,28 @@ pub enum TaskError {
     ContactPose(#[from] ContactPoseError),
     #[error("trajectory: {0}")]
     Trajectory(#[from] TrajectoryError),
-    /// Algorithm 2 rotates about the world z axis, so the part's axis must be (nearly) vertical.
-    #[error("the circle movement turns about the world z axis, but the part axis is {tilt_deg:.1}° off it (max {max}°)", max = MAX_CIRCLE_AXIS_TILT_DEG)]
-    PartAxisNotVertical { tilt_deg: f64 },
+    /// The movement follows the part's axis only within a tilt limit.
+    #[error("the part axis is tilted {tilt_deg:.1}° from the vertical, more than the {max_deg}° the movement follows")]
+    PartAxisTilted { tilt_deg: f64, max_deg: f64 },
     #[error("`{0}` has no movement affordance (expected hammer or screw)")]
     NotFunctional(AffordanceLabel),
+}
+
+/// The movement affordance as planned: the inputs Algorithm 1 or 2 was run with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Action {
+    /// Algorithm 1 from the pre-contact pose: steps along `direction`, ending at `target` (c′).
+    Straight { direction: Unit<Vector3<f64>>, target: Point3<f64> },
+    /// Algorithm 2 at contact about `centre`: the tool poses it starts from and ends at (the
+    /// turn they differ by is the one the tool makes).
+    Circle { centre: Point3<f64>, start: Isometry3<f64>, end: Isometry3<f64> },
 }
 
 /// A planned motion: the contact solution and the TCP trajectory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlannedMotion {
     pub contact: ContactPose,
+    pub action: Action,
     /// `world_from_tcp` waypoints.
     pub tcp_trajectory: Trajectory,
     /// The same motion as tool poses (`world_from_tool`), for display and tests.
@@ -114,6 +134,10 @@ pub fn solve_contact(
     part: &ObjectElements,
     params: &TaskParams,
 ) -> Result<ContactPose, TaskError> {
+    if !function.is_functional() {
+        return Err(TaskError::NotFunctional(function));
+    }
+    contact::check_confidence(function, tool, part, params.screw_mode, params.min_confidence)?;
     match function {
         AffordanceLabel::Hammer => Ok(contact::hammer(tool, part, params.hammer_gap)?),
         AffordanceLabel::Screw => Ok(contact::screw(tool, part, params.screw_mode, params.screw_clearance)?),
@@ -158,39 +182,46 @@ pub fn plan_from_contact(
     world_from_tcp_observed: &Isometry3<f64>,
     params: &TaskParams,
 ) -> Result<PlannedMotion, TaskError> {
-    let into_part = match function {
-        AffordanceLabel::Hammer => {
-            let face =
-                part.single_face().ok_or(ContactPoseError::NeedOneFace { object: "part", found: part.faces.len() })?;
-            -face.normal.into_inner()
-        }
-        AffordanceLabel::Screw => -part.axis.into_inner(),
-        other => return Err(TaskError::NotFunctional(other)),
-    };
+    // The drive direction is into the part along its axis, for both movements; a part tilted
+    // beyond the limit is refused rather than followed.
+    if !function.is_functional() {
+        return Err(TaskError::NotFunctional(function));
+    }
+    let tilt_deg = part.axis.z.clamp(-1.0, 1.0).acos().to_degrees();
+    if !(tilt_deg <= params.max_tilt_deg) {
+        return Err(TaskError::PartAxisTilted { tilt_deg, max_deg: params.max_tilt_deg });
+    }
+    let into_part = -part.axis.into_inner();
     let observed_tool =
         Isometry3::from_parts(Translation3::from(tool.contact_centre.coords), UnitQuaternion::identity());
     let approach =
         trajectory::approach(&observed_tool, &contact.pre_contact, &into_part, params.standoff, params.approach_speed)?;
     let movement = params.movement.unwrap_or(Movement::for_function(function));
-    let action = match movement {
-        Movement::Straight => trajectory::straight(
-            &contact.pre_contact,
-            &StraightMove {
+    let (planned, action) = match movement {
+        Movement::Straight => {
+            let stroke = StraightMove {
                 target_centre: part.contact_centre,
                 direction: into_part,
                 distance: params.drive_depth,
                 speed: params.speed,
-            },
-        )?,
+            };
+            let path = trajectory::straight(&contact.pre_contact, &stroke)?;
+            let direction = Unit::try_new(into_part, 1e-12).ok_or(TrajectoryError::ZeroDirection)?;
+            (
+                Action::Straight {
+                    direction,
+                    target: part.contact_centre + direction.into_inner() * params.drive_depth,
+                },
+                path,
+            )
+        }
         Movement::Circle => {
-            let tilt_deg = part.axis.z.abs().clamp(-1.0, 1.0).acos().to_degrees();
-            if tilt_deg > MAX_CIRCLE_AXIS_TILT_DEG {
-                return Err(TaskError::PartAxisNotVertical { tilt_deg });
-            }
             let slide_on = trajectory::linear(&contact.pre_contact, &contact.contact, params.approach_speed)?;
             let turn =
                 CircleMove { centre: part.contact_centre, max_angle_deg: params.circle_angle_deg, speed: params.speed };
-            slide_on.then(trajectory::circle(&contact.contact, &turn)?)
+            let path = trajectory::circle_about(&contact.contact, &turn, &part.axis)?;
+            let end = path.last_pose().unwrap_or(contact.contact);
+            (Action::Circle { centre: part.contact_centre, start: contact.contact, end }, slide_on.then(path))
         }
     };
     let last = action.last_pose().unwrap_or(contact.pre_contact);
@@ -198,7 +229,12 @@ pub fn plan_from_contact(
     let retreat = trajectory::retreat(&last, &out, params.retreat, params.approach_speed)?;
     let tool_trajectory = approach.then(action).then(retreat);
     let tcp_from_tool = trajectory::tcp_from_tool(world_from_tcp_observed, &observed_tool);
-    Ok(PlannedMotion { contact, tcp_trajectory: trajectory::to_tcp(&tool_trajectory, &tcp_from_tool), tool_trajectory })
+    Ok(PlannedMotion {
+        contact,
+        action: planned,
+        tcp_trajectory: trajectory::to_tcp(&tool_trajectory, &tcp_from_tool),
+        tool_trajectory,
+    })
 }
 
 #[cfg(test)]
@@ -212,23 +248,21 @@ mod tests {
     }
 
     fn hammer_and_nail() -> (ObjectElements, ObjectElements) {
-        let face = |c: [f64; 3], n| ContactFace { centroid: Point3::from(c), normal: n, point_count: 25 };
-        let tool = ObjectElements {
-            function: AffordanceLabel::Hammer,
-            centroid: Point3::new(0.2, 0.0, 0.3),
-            grasp_centroid: Some(Point3::new(0.15, 0.0, 0.3)),
-            axis: unit(1.0, 0.0, 0.0),
-            faces: vec![face([0.32, 0.05, 0.3], unit(0.0, 1.0, 0.0))],
-            contact_centre: Point3::new(0.32, 0.05, 0.3),
-        };
-        let part = ObjectElements {
-            function: AffordanceLabel::Hammer,
-            centroid: Point3::new(0.5, 0.0, 0.0),
-            grasp_centroid: None,
-            axis: unit(0.0, 0.0, 1.0),
-            faces: vec![face([0.5, 0.0, 0.02], unit(0.0, 0.0, 1.0))],
-            contact_centre: Point3::new(0.5, 0.0, 0.02),
-        };
+        let face = |c: [f64; 3], n| ContactFace::new(Point3::from(c), n, 25);
+        let tool = ObjectElements::from_faces(
+            AffordanceLabel::Hammer,
+            Point3::new(0.2, 0.0, 0.3),
+            Some(Point3::new(0.15, 0.0, 0.3)),
+            unit(1.0, 0.0, 0.0),
+            vec![face([0.32, 0.05, 0.3], unit(0.0, 1.0, 0.0))],
+        );
+        let part = ObjectElements::from_faces(
+            AffordanceLabel::Hammer,
+            Point3::new(0.5, 0.0, 0.0),
+            None,
+            unit(0.0, 0.0, 1.0),
+            vec![face([0.5, 0.0, 0.02], unit(0.0, 0.0, 1.0))],
+        );
         (tool, part)
     }
 
@@ -254,12 +288,15 @@ mod tests {
     }
 
     #[test]
-    fn circle_needs_a_vertical_part_axis() {
+    fn a_part_tilted_beyond_the_limit_is_refused() {
         let (tool, mut part) = hammer_and_nail();
+        // 26.6° from the vertical, beyond the default 20°.
         part.axis = unit(0.0, 0.5, 1.0);
         let params = TaskParams { movement: Some(Movement::Circle), ..TaskParams::default() };
         let err = plan(AffordanceLabel::Hammer, &tool, &part, &Isometry3::identity(), &params).unwrap_err();
-        assert!(matches!(err, TaskError::PartAxisNotVertical { .. }), "{err}");
+        assert!(matches!(err, TaskError::PartAxisTilted { max_deg: 20.0, .. }), "{err}");
+        let lenient = TaskParams { max_tilt_deg: 30.0, ..params };
+        assert!(plan(AffordanceLabel::Hammer, &tool, &part, &Isometry3::identity(), &lenient).is_ok());
         let err = plan(AffordanceLabel::Grasp, &tool, &part, &Isometry3::identity(), &params).unwrap_err();
         assert_eq!(err, TaskError::NotFunctional(AffordanceLabel::Grasp));
     }
