@@ -5,7 +5,8 @@
 //! - `geometry.rs`: the solids ([`Solid`]): ray intersection, surface distance, triangulation;
 //! - `render.rs`: exact ray casting, rows split across threads ([`Scene::render_exact`]);
 //! - [`SensorNoise`] (`noise.rs`): σ = k·z² axial noise, dropout, holes at depth edges, range,
-//!   quantisation, all seeded;
+//!   quantisation, colour blur and noise, all seeded;
+//! - [`Lighting`] (`lighting.rs`): the light, exposure and white balance;
 //! - [`CameraPath`] (`path.rs`): orbit or waypoints;
 //! - `ground_truth.rs`: frames with their pose and labels ([`Scene::frame`]), the scene mesh
 //!   (PLY), object boxes (JSON) and [`Scene::write_sequence`] in the TUM RGB-D layout, which
@@ -17,6 +18,7 @@
 
 mod geometry;
 mod ground_truth;
+mod lighting;
 mod noise;
 mod path;
 mod render;
@@ -24,6 +26,7 @@ mod scene;
 
 pub use geometry::{CYLINDER_SEGMENTS, Hit, Solid};
 pub use ground_truth::{FIRST_STAMP_NS, ObjectBox, SceneMesh, SimFrame, SimWriteError};
+pub use lighting::{Lighting, blur_rgb};
 pub use noise::SensorNoise;
 pub use path::{CameraPath, Facing, Orbit, Waypoint, look_at};
 pub use render::ExactView;

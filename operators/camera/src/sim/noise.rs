@@ -31,6 +31,8 @@ pub struct SensorNoise {
     pub depth_max: f64,
     /// Standard deviation of colour noise per channel (0–255 scale).
     pub colour_noise: f64,
+    /// Gaussian blur of the colour image (σ in pixels, 0 = sharp), applied before its noise.
+    pub blur: f64,
     pub seed: u64,
 }
 
@@ -45,6 +47,7 @@ impl Default for SensorNoise {
             depth_min: 0.0,
             depth_max: 13.0,
             colour_noise: 0.0,
+            blur: 0.0,
             seed: 0,
         }
     }
@@ -62,9 +65,12 @@ impl SensorNoise {
                 return bad(field, format!("{p} is not a probability"));
             }
         }
-        for (field, v) in
-            [("noise_k", self.noise_k), ("edge_jump", self.edge_jump), ("colour_noise", self.colour_noise)]
-        {
+        for (field, v) in [
+            ("noise_k", self.noise_k),
+            ("edge_jump", self.edge_jump),
+            ("colour_noise", self.colour_noise),
+            ("blur", self.blur),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, format!("{v} must be a non-negative number"));
             }
@@ -83,7 +89,7 @@ impl SensorNoise {
 
     /// A clean sensor at the same scale and range (ground-truth renders).
     pub fn clean(&self) -> SensorNoise {
-        SensorNoise { noise_k: 0.0, dropout: 0.0, edge_holes: 0.0, colour_noise: 0.0, ..*self }
+        SensorNoise { noise_k: 0.0, dropout: 0.0, edge_holes: 0.0, colour_noise: 0.0, blur: 0.0, ..*self }
     }
 
     /// Applies the model to exact depths (`z` in metres, 0 = no hit) of one `width`-wide frame,
@@ -121,6 +127,7 @@ impl SensorNoise {
                 depth[i] = (noisy * self.depth_scale).round().clamp(1.0, u16::MAX as f64) as u16;
             }
         }
+        super::lighting::blur_rgb(colour, width, self.blur);
         if self.colour_noise > 0.0 {
             for (i, c) in colour.iter_mut().enumerate() {
                 // A stream apart from the depth's (the high bit of the pixel key).

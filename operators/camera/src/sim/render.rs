@@ -4,7 +4,8 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use super::scene::{Scene, Texture};
+use super::lighting::Lighting;
+use super::scene::{Scene, SceneObject, Texture};
 
 /// One rendered view, before the sensor model.
 #[derive(Clone, Debug, PartialEq)]
@@ -24,8 +25,8 @@ const TEXEL_M: f64 = 0.02;
 /// Checker squares, in texels (24 cm).
 const CHECKER_TEXELS: i64 = 12;
 
-fn texel_noise(object: usize, a: f64, b: f64) -> f64 {
-    let (i, j) = ((a / TEXEL_M).floor() as i64, (b / TEXEL_M).floor() as i64);
+fn texel_noise(object: usize, a: f64, b: f64, texel: f64) -> f64 {
+    let (i, j) = ((a / texel).floor() as i64, (b / texel).floor() as i64);
     let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
         ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
         ^ (object as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
@@ -35,21 +36,42 @@ fn texel_noise(object: usize, a: f64, b: f64) -> f64 {
     (h % 2001) as f64 / 1000.0 - 1.0
 }
 
-fn texture_colour(base: [u8; 3], texture: Texture, object: usize, surface: [f64; 2], normal: &Vector3<f64>) -> [u8; 3] {
+/// Grid lines: every this many texels (20 cm), one texel wide.
+const GRID_TEXELS: i64 = 10;
+
+/// A surface point's colour: the object's base colour times its pattern and the light's
+/// shading, plus the texel hash, then the camera's gains.
+fn texture_colour(
+    o: &SceneObject,
+    object: usize,
+    lighting: &Lighting,
+    surface: [f64; 2],
+    normal: &Vector3<f64>,
+) -> [u8; 3] {
+    let texel = TEXEL_M * o.texture_scale;
     let [a, b] = surface;
-    let pattern = match texture {
-        Texture::Noise => 1.0,
+    let cell = |x: f64| (x / texel).floor() as i64;
+    let (pattern, noise_amplitude) = match o.texture {
+        Texture::Noise => (1.0, 22.0),
         Texture::Checker => {
-            let (i, j) = ((a / TEXEL_M).floor() as i64, (b / TEXEL_M).floor() as i64);
-            if (i.div_euclid(CHECKER_TEXELS) + j.div_euclid(CHECKER_TEXELS)).rem_euclid(2) == 0 { 1.25 } else { 0.6 }
+            let on = (cell(a).div_euclid(CHECKER_TEXELS) + cell(b).div_euclid(CHECKER_TEXELS)).rem_euclid(2) == 0;
+            (if on { 1.25 } else { 0.6 }, 22.0)
         }
-        Texture::Stripes => 0.8 + 0.35 * (a * 6.0).sin(),
+        Texture::Stripes => (0.8 + 0.35 * (a / o.texture_scale * 6.0).sin(), 22.0),
+        Texture::Grid => {
+            let line = cell(a).rem_euclid(GRID_TEXELS) == 0 || cell(b).rem_euclid(GRID_TEXELS) == 0;
+            (if line { 0.45 } else { 1.05 }, 14.0)
+        }
+        Texture::Plain => (1.0, 6.0),
     };
-    // A fixed light from above and one side: faces of a box differ, the viewer does not matter.
-    let light = Vector3::new(0.3, 0.5, 0.81).normalize();
-    let shading = 0.7 + 0.3 * normal.dot(&light).abs();
-    let noise = 22.0 * texel_noise(object, a, b);
-    base.map(|c| (c as f64 * pattern * shading + noise).clamp(0.0, 255.0) as u8)
+    let shading = lighting.shading(&lighting.unit_direction(), normal);
+    let noise = noise_amplitude * texel_noise(object, a, b, texel);
+    let mut out = [0u8; 3];
+    for c in 0..3 {
+        let value = (o.colour[c] as f64 * pattern * shading + noise) * lighting.gain(c);
+        out[c] = value.clamp(0.0, 255.0) as u8;
+    }
+    out
 }
 
 impl Scene {
@@ -110,6 +132,6 @@ impl Scene {
         }
         let (hit, object) = best?;
         let o = &self.objects[object];
-        Some((hit.t, object, texture_colour(o.colour, o.texture, object, hit.surface, &hit.normal)))
+        Some((hit.t, object, texture_colour(o, object, &self.lighting, hit.surface, &hit.normal)))
     }
 }

@@ -24,7 +24,12 @@
 //!     orbit: { centre: [3.0, 2.5], radius: 0.6, height: 1.3, pitch_deg: 20, sweep_deg: 360, facing: outward }
 //!     # or waypoints: [ { position: [x, y, z], look_at: [x, y, z] }, ... ]
 //! sensor: { depth_scale: 5000, noise_k: 0.0015, dropout: 0.005, edge_holes: 0.6, seed: 7 }
+//! lighting: { direction: [0.3, 0.5, 0.81], ambient: 0.7, diffuse: 0.3, exposure: 1.0 }   # optional, see lighting.rs
 //! ```
+//!
+//! Optional looks (defaults = the fixed look above): an object's `texture_scale` (texel and
+//! pattern size, 1 = 2 cm texels); the room's `floor_colour`, `floor_texture`, `wall_colours`
+//! (four: south, north, west, east) and `wall_texture`; texture `grid` and `plain`.
 //!
 //! World frame: z up, metres; the floor is the plane z = 0.
 
@@ -34,6 +39,7 @@ use cellflow_schemas::Intrinsics;
 use serde::Deserialize;
 
 use super::geometry::Solid;
+use super::lighting::Lighting;
 use super::noise::SensorNoise;
 use super::path::CameraPath;
 
@@ -64,6 +70,8 @@ struct SceneFile {
     camera: CameraFile,
     #[serde(default)]
     sensor: SensorNoise,
+    #[serde(default)]
+    lighting: Lighting,
 }
 
 #[derive(Deserialize)]
@@ -77,6 +85,14 @@ struct RoomFile {
     floor_class: String,
     #[serde(default = "default_wall_class")]
     wall_class: String,
+    #[serde(default = "default_floor_colour")]
+    floor_colour: [u8; 3],
+    #[serde(default = "default_floor_texture")]
+    floor_texture: Texture,
+    #[serde(default = "default_wall_colours")]
+    wall_colours: [[u8; 3]; 4],
+    #[serde(default = "default_wall_texture")]
+    wall_texture: Texture,
 }
 
 fn default_wall_thickness() -> f64 {
@@ -88,6 +104,21 @@ fn default_floor_class() -> String {
 fn default_wall_class() -> String {
     "wall".into()
 }
+fn default_floor_colour() -> [u8; 3] {
+    [150, 150, 140]
+}
+fn default_floor_texture() -> Texture {
+    Texture::Checker
+}
+fn default_wall_colours() -> [[u8; 3]; 4] {
+    [[170, 185, 200], [200, 190, 170], [180, 200, 180], [200, 180, 190]]
+}
+fn default_wall_texture() -> Texture {
+    Texture::Stripes
+}
+fn unit_scale() -> f64 {
+    1.0
+}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -97,6 +128,8 @@ struct ObjectFile {
     colour: [u8; 3],
     #[serde(default)]
     texture: Texture,
+    #[serde(default = "unit_scale")]
+    texture_scale: f64,
     parts: Vec<PartFile>,
 }
 
@@ -149,6 +182,10 @@ pub enum Texture {
     Checker,
     /// Soft stripes along the first surface axis, plus the hash.
     Stripes,
+    /// Dark lines every 20 cm on both surface axes (tiles, pegboard), plus the hash.
+    Grid,
+    /// The base colour with a faint hash (a painted surface).
+    Plain,
 }
 
 /// One solid of the scene with what a pixel that sees it records.
@@ -167,6 +204,8 @@ pub struct SceneObject {
     pub label: u16,
     pub colour: [u8; 3],
     pub texture: Texture,
+    /// Texel and pattern size relative to the 2 cm default.
+    pub texture_scale: f64,
     /// Axis-aligned bounds of its parts.
     pub min: [f64; 3],
     pub max: [f64; 3],
@@ -185,6 +224,7 @@ pub struct Scene {
     pub fps: f64,
     pub path: CameraPath,
     pub noise: SensorNoise,
+    pub lighting: Lighting,
 }
 
 impl Scene {
@@ -212,7 +252,7 @@ impl Scene {
         };
         let mut objects = Vec::new();
         let mut parts = Vec::new();
-        let mut add = |name: String, label: u16, colour, texture, solids: Vec<Solid>| {
+        let mut add = |name: String, label: u16, colour, texture, texture_scale, solids: Vec<Solid>| {
             let object = objects.len();
             let (mut min, mut max) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
             for solid in solids {
@@ -223,7 +263,7 @@ impl Scene {
                 }
                 parts.push(ScenePart { solid, object });
             }
-            objects.push(SceneObject { name, label, colour, texture, min, max });
+            objects.push(SceneObject { name, label, colour, texture, texture_scale, min, max });
         };
 
         if let Some(room) = &file.room {
@@ -241,8 +281,9 @@ impl Scene {
             add(
                 "floor".into(),
                 floor,
-                [150, 150, 140],
-                Texture::Checker,
+                room.floor_colour,
+                room.floor_texture,
+                1.0,
                 vec![Solid::Box { min: [-w, -w, -w], max: [sx + w, sy + w, 0.0] }],
             );
             let walls = [
@@ -252,8 +293,7 @@ impl Scene {
                 ("wall_east", [sx, 0.0, 0.0], [sx + w, sy, h]),
             ];
             for (i, (name, min, max)) in walls.into_iter().enumerate() {
-                let colour = [[170, 185, 200], [200, 190, 170], [180, 200, 180], [200, 180, 190]][i];
-                add(name.into(), wall, colour, Texture::Stripes, vec![Solid::Box { min, max }]);
+                add(name.into(), wall, room.wall_colours[i], room.wall_texture, 1.0, vec![Solid::Box { min, max }]);
             }
         }
         for (i, object) in file.objects.iter().enumerate() {
@@ -287,7 +327,13 @@ impl Scene {
                 };
                 solids.push(solid);
             }
-            add(object.name.clone(), label, object.colour, object.texture, solids);
+            if !(object.texture_scale.is_finite() && object.texture_scale > 0.0) {
+                return Err(invalid(
+                    field(".texture_scale"),
+                    format!("{} is not a positive scale", object.texture_scale),
+                ));
+            }
+            add(object.name.clone(), label, object.colour, object.texture, object.texture_scale, solids);
         }
         if parts.is_empty() {
             return Err(invalid("objects".into(), "the scene has neither a room nor objects".into()));
@@ -319,6 +365,7 @@ impl Scene {
         }
         c.path.validate().map_err(|(field, reason)| invalid(format!("camera.path.{field}"), reason))?;
         file.sensor.validate().map_err(|(field, reason)| invalid(format!("sensor.{field}"), reason))?;
+        file.lighting.validate().map_err(|(field, reason)| invalid(format!("lighting.{field}"), reason))?;
 
         Ok(Scene {
             name: file.name,
@@ -330,6 +377,7 @@ impl Scene {
             fps: c.fps,
             path: c.path.clone(),
             noise: file.sensor,
+            lighting: file.lighting,
         })
     }
 
