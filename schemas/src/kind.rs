@@ -20,6 +20,8 @@ pub mod type_names {
     pub const ROBOT_STATE: &str = "cellflow/RobotState";
     /// Structured schema of [`crate::GeometricElementsMsg`].
     pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
+    /// Structured schema of [`crate::EmbeddingsMsg`].
+    pub const EMBEDDINGS: &str = "cellflow/Embeddings";
 }
 
 /// The wire-level kind of a message. Structured messages carry their schema name inside, so one
