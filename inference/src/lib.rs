@@ -7,11 +7,13 @@
 //! - [`session`]: [`Model`] — a session built with [`SessionOptions`] (threads, execution
 //!   providers that fail loudly), checked against its manifest, run on borrowed inputs
 //!   ([`Input`]) with typed, finite-checked outputs ([`OutputTensor`]);
+//! - [`operator_params`]: the operator parameters that fill [`SessionOptions`];
 //! - [`text`]: [`TextEncoder`] — tokenizer + ONNX text model + pooling into L2-normalised
 //!   embeddings, for MiniLM-style (mean pooling) and CLIP-style (EOT pooling) contracts, with a
 //!   per-label cache.
 
 pub mod manifest;
+pub mod operator_params;
 pub mod runtime;
 pub mod session;
 pub mod text;

@@ -69,6 +69,8 @@ def render(work, name, seed, layouts, shots, textures, size):
     if done.exists() and json.loads(done.read_text()) == key:
         return out
     paths = scenes.write_scenes(folder, seed, layouts, shots, size[0], size[1], textures)
+    # Layout i is the same whatever the count, so frames already rendered are kept.
+    paths = [p for p in paths if not (out / f"{p.stem}.json").exists()]
     started = time.time()
     print(f"== rendering {len(paths)} {name} frames at {size[0]}x{size[1]}", flush=True)
     cmd = ["cargo", "run", "--release", "--quiet", "-p", "cellflow-camera", "--example", "sim_dataset", "--", str(out)]
@@ -334,10 +336,10 @@ def main():
     parser.add_argument("--work", type=pathlib.Path, default=pathlib.Path("/tmp/train_lseg"))
     parser.add_argument("--out", type=pathlib.Path, default=ROOT / "models" / "lseg_cell")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--layouts", type=int, default=250)
+    parser.add_argument("--layouts", type=int, default=124)
     parser.add_argument("--shots", type=int, default=6, help="frames per training layout")
     parser.add_argument("--held-out-layouts", type=int, default=40)
-    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--crop", type=int, nargs=2, default=[128, 192], metavar=("H", "W"))
     parser.add_argument("--lr", type=float, default=4e-3)

@@ -108,6 +108,12 @@ impl From<Vec<Vec<f64>>> for ParamValue {
         ParamValue::List(rows.iter().map(|r| ParamValue::from(&r[..])).collect())
     }
 }
+impl From<Vec<Vec<&str>>> for ParamValue {
+    fn from(rows: Vec<Vec<&str>>) -> ParamValue {
+        ParamValue::List(rows.into_iter().map(|row| ParamValue::from(row.as_slice())).collect())
+    }
+}
+
 impl From<Vec<ParamValue>> for ParamValue {
     fn from(items: Vec<ParamValue>) -> Self {
         ParamValue::List(items)
@@ -253,6 +259,28 @@ impl Params {
             .collect()
     }
 
+    /// Rows of strings ([`crate::ParamType::StringRows`]).
+    pub fn str_rows(&self, name: &str) -> Result<Vec<Vec<String>>, ParamError> {
+        let invalid = |reason: String| ParamError::Invalid { name: name.to_string(), reason };
+        let mut rows = Vec::new();
+        for (i, row) in self.list(name)?.iter().enumerate() {
+            let ParamValue::List(cells) = row else {
+                return Err(invalid(format!("row {i} is {}, not a list", row.type_name())));
+            };
+            let mut words = Vec::new();
+            for (j, cell) in cells.iter().enumerate() {
+                match cell {
+                    ParamValue::String(s) => words.push(s.clone()),
+                    other => {
+                        return Err(invalid(format!("row {i}: element {j} is {}, not a string", other.type_name())));
+                    }
+                }
+            }
+            rows.push(words);
+        }
+        Ok(rows)
+    }
+
     /// Rows of numbers ([`crate::ParamType::FloatRows`]).
     pub fn f64_rows(&self, name: &str) -> Result<Vec<Vec<f64>>, ParamError> {
         self.list(name)?
@@ -285,6 +313,13 @@ mod tests {
         assert_eq!(params.f64_rows("capsules").unwrap()[0].len(), 7);
         assert!(matches!(params.f64_array::<3>("joints"), Err(ParamError::Invalid { .. })));
         assert!(matches!(params.f64_list("fps"), Err(ParamError::WrongType { .. })));
+        let groups = Params::new().with("synonyms", vec![vec!["table", "desk"], vec!["cabinet", "cupboard"]]);
+        assert_eq!(groups.str_rows("synonyms").unwrap()[1], vec!["cabinet".to_string(), "cupboard".to_string()]);
+        let spec =
+            crate::ParamType::StringRows { rows: crate::ListLen::any(), columns: crate::ListLen { min: 2, max: None } };
+        assert!(spec.check_range(groups.get("synonyms").unwrap()).is_ok());
+        let short = Params::new().with("synonyms", vec![vec!["table"]]);
+        assert!(spec.check_range(short.get("synonyms").unwrap()).unwrap_err().contains("row 0"));
         assert_eq!(params.get("joints").unwrap().to_string(), "[0, -1.57, 1.57, -1.57, -1.57, 0]");
     }
 }

@@ -193,6 +193,12 @@ pub enum ParamType {
         min: Option<f64>,
         max: Option<f64>,
     },
+    /// Rows of non-empty strings, each row `columns` long: groups of words, e.g. synonym groups
+    /// `[[table, desk, workbench], [cabinet, cupboard]]` (YAML: a sequence of sequences).
+    StringRows {
+        rows: ListLen,
+        columns: ListLen,
+    },
     /// A rigid pose as a YAML sequence in the named convention; quaternions must be unit
     /// length within [`QUATERNION_NORM_TOLERANCE`].
     Pose(PoseConvention),
@@ -210,6 +216,7 @@ impl ParamType {
             ParamType::FloatList { .. } => "a list of numbers",
             ParamType::StringList { .. } => "a list of strings",
             ParamType::FloatRows { .. } => "a list of rows of numbers",
+            ParamType::StringRows { .. } => "a list of rows of strings",
             ParamType::Pose(_) => "a pose",
         }
     }
@@ -255,6 +262,24 @@ impl ParamType {
                     check_elements(cells, *min, *max).map_err(|e| format!("row {i}: {e}"))?;
                 }
             }
+            (ParamType::StringRows { rows, columns }, ParamValue::List(items)) => {
+                check_len(*rows, items.len(), "rows")?;
+                for (i, row) in items.iter().enumerate() {
+                    let ParamValue::List(cells) = row else {
+                        return Err(format!("row {i} is {}, not a list of strings", row.type_name()));
+                    };
+                    check_len(*columns, cells.len(), "strings").map_err(|e| format!("row {i}: {e}"))?;
+                    for (j, cell) in cells.iter().enumerate() {
+                        match cell {
+                            ParamValue::String(s) if !s.trim().is_empty() => {}
+                            ParamValue::String(_) => return Err(format!("row {i}: element {j} is empty")),
+                            other => {
+                                return Err(format!("row {i}: element {j} is {}, not a string", other.type_name()));
+                            }
+                        }
+                    }
+                }
+            }
             (ParamType::Pose(convention), ParamValue::List(items)) => {
                 if items.len() != convention.len() {
                     return Err(format!("{} numbers, a pose here is {}", items.len(), convention.describe()));
@@ -271,6 +296,7 @@ impl ParamType {
                 ParamType::FloatList { .. }
                 | ParamType::StringList { .. }
                 | ParamType::FloatRows { .. }
+                | ParamType::StringRows { .. }
                 | ParamType::Pose(_),
                 other,
             ) => {

@@ -12,5 +12,7 @@ pub fn builtin_registry() -> Registry {
     cellflow_manipulation::register(&mut registry);
     cellflow_recon::register(&mut registry);
     cellflow_robot::register(&mut registry);
+    cellflow_text::register(&mut registry);
+    cellflow_vision::register(&mut registry);
     registry
 }

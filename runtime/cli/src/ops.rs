@@ -97,6 +97,10 @@ fn spec_json(spec: &OperatorSpec) -> serde_json::Value {
                 ty["min"] = serde_json::json!(min);
                 ty["max"] = serde_json::json!(max);
             }
+            ParamType::StringRows { rows, columns } => {
+                ty["rows"] = serde_json::json!(rows);
+                ty["columns"] = serde_json::json!(columns);
+            }
             ParamType::Pose(convention) => {
                 ty["convention"] = serde_json::json!(convention);
                 ty["len"] = serde_json::json!(convention.len());
@@ -143,6 +147,7 @@ fn param_kind(ty: &ParamType) -> &'static str {
         ParamType::FloatList { .. } => "float-list",
         ParamType::StringList { .. } => "string-list",
         ParamType::FloatRows { .. } => "float-rows",
+        ParamType::StringRows { .. } => "string-rows",
         ParamType::Pose(_) => "pose",
     }
 }
@@ -247,6 +252,9 @@ fn param_type_text(ty: &ParamType) -> String {
                 rows.describe("rows"),
                 if each.is_empty() { String::new() } else { format!(", each{each}") }
             )
+        }
+        ParamType::StringRows { rows, columns } => {
+            format!("list of {} of {}", rows.describe("rows"), columns.describe("strings"))
         }
         ParamType::Pose(convention) => format!("pose {}", convention.describe()),
     }

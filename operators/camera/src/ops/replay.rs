@@ -40,6 +40,8 @@ pub struct Replay {
     end: usize,
     /// Frames this replay sends in all (`end - start`), for progress.
     total: u64,
+    /// Put the sequence's `labels/` into the frames (off: the labels come from a segmenter).
+    labels: bool,
     sent: u64,
     started: Option<Instant>,
 }
@@ -100,6 +102,12 @@ impl Operator for Replay {
             .param(ParamSpec::with_default("fy", float(1e-6), d.fy, "focal length y (px), when no intrinsics file"))
             .param(ParamSpec::with_default("cx", float(0.0), d.cx, "principal point x (px), when no intrinsics file"))
             .param(ParamSpec::with_default("cy", float(0.0), d.cy, "principal point y (px), when no intrinsics file"))
+            .param(ParamSpec::with_default(
+                "labels",
+                ParamType::Bool,
+                true,
+                "attach the sequence's ground-truth labels/ to the frames; false = colour and depth only",
+            ))
             .param(ParamSpec::with_default(
                 "max_dt",
                 ParamType::Float { min: Some(0.0), max: Some(1.0) },
@@ -169,6 +177,10 @@ impl Operator for Replay {
             next: start,
             end,
             total: (end - start) as u64,
+            labels: match params.bool("labels") {
+                Err(cellflow_api::ParamError::Missing(_)) => true,
+                other => other?,
+            },
             sent: 0,
             started: None,
         })
@@ -226,10 +238,10 @@ impl Operator for Replay {
             .frame_id(FRAME_ID)
             .timestamp_ns(frame.rgb_stamp_ns)
             .world_from_camera(frame.world_from_camera);
-        if images.labels.is_some() {
+        let labels = images.labels.as_deref().filter(|_| self.labels).map(bytemuck::cast_slice::<u16, u8>);
+        if labels.is_some() {
             builder = builder.with_labels();
         }
-        let labels = images.labels.as_deref().map(bytemuck::cast_slice::<u16, u8>);
         // Built straight into the memory the engine lends for the output: a shared-memory
         // sample when the consumers are in other processes, so the frame crosses uncopied.
         let mut buffer = out.loan("rgbd", builder.layout()?.total_len())?;
@@ -322,6 +334,12 @@ mod tests {
             assert_eq!(view.labels.unwrap().label16().unwrap()[5], i as u16);
             assert_eq!(view.world_from_camera.unwrap().translation.x, i as f64);
         }
+        // labels: false leaves the ground truth out (a segmenter supplies them instead).
+        let mut replay = Replay::new(&params(dir.path()).with("labels", false), &InitContext::new("cam")).unwrap();
+        let mut recorder = RecordingEmitter::default();
+        run(&mut replay, &mut recorder);
+        assert_eq!(recorder.sent.len(), 4);
+        assert!(recorder.sent_on(0).all(|m| RgbdFrameView::parse(m).unwrap().labels.is_none()));
     }
 
     #[test]

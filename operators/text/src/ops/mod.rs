@@ -1,0 +1,3 @@
+//! One file per operator: `op: text/NAME` is `ops/NAME.rs`.
+
+pub mod encode;
