@@ -1,12 +1,35 @@
 //! The checked graph: what the loader produces after validation and what the executor, the
-//! graph renderers and (later) the supervisor consume. Every name in it has been resolved
+//! graph renderers, the partition and the supervisor consume. It imports nothing else of the
+//! engine: every other module may depend on it. Every name in it has been resolved
 //! against the registry, every parameter is typed and in range, every edge type-checks.
 
 use std::time::Duration;
 
 use cellflow_api::{Params, QueuePolicy};
 
-use crate::supervisor::RestartPolicy;
+/// How far the numbers a graph file gives the engine itself may go. The loader refuses anything
+/// outside with a diagnostic, so that no queue, timer or back-off the engine builds from a file
+/// can overflow a `Duration`, an `Instant` or an allocation.
+pub mod bounds {
+    use std::time::Duration;
+
+    /// The deepest input queue (`queue:`): 1024 messages. A crossing edge reserves address space
+    /// for every slot, so depth is not free even when the queue stays empty.
+    pub const MAX_QUEUE_DEPTH: usize = 1024;
+    /// The longest a receiver across processes polls before it sleeps (`spin_us:`): one second.
+    pub const MAX_SPIN_US: u64 = 1_000_000;
+    /// The shortest timer period (`timer/10us`, `timer/hz/100000`); shorter ones would only spin.
+    pub const MIN_TIMER_PERIOD: Duration = Duration::from_micros(10);
+    /// The longest timer period (`timer/86400s`): one day.
+    pub const MAX_TIMER_PERIOD: Duration = Duration::from_secs(86_400);
+    /// The most restarts `restart: { max_restarts }` allows within one window.
+    pub const MAX_RESTARTS: u32 = 10_000;
+    /// `restart: { window_s }` from one millisecond to one day.
+    pub const MIN_RESTART_WINDOW: Duration = Duration::from_millis(1);
+    pub const MAX_RESTART_WINDOW: Duration = Duration::from_secs(86_400);
+    /// The longest back-off before a restart (`backoff_ms`, `max_backoff_ms`): one hour.
+    pub const MAX_BACKOFF: Duration = Duration::from_secs(3_600);
+}
 
 /// A graph that passed validation.
 #[derive(Clone, Debug)]
@@ -73,7 +96,7 @@ pub struct Node {
     pub deploy: Deployment,
 }
 
-/// Where a node runs (DESIGN.md §6): nodes with the same `process` name share one OS process,
+/// Where a node runs: nodes with the same `process` name share one OS process,
 /// started and watched by the supervisor; edges between processes go through shared memory.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Deployment {
@@ -100,7 +123,7 @@ pub struct NodeInput {
     pub source: InputSource,
     /// Resolved message type name of what arrives (for `timer/...`, `cellflow/Tick`).
     pub type_name: String,
-    /// Queue depth (>= 1) and what a full queue does.
+    /// Queue depth (1 to [`bounds::MAX_QUEUE_DEPTH`]) and what a full queue does.
     pub queue: usize,
     pub policy: QueuePolicy,
     /// Only for an input fed across processes: how long its receiver polls the shared-memory
@@ -121,4 +144,70 @@ pub enum InputSource {
 pub struct NodeOutput {
     pub name: String,
     pub type_name: String,
+}
+
+/// Exponential back-off: the first restart waits `initial`, each further one twice as long as
+/// the one before, never longer than `max`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Backoff {
+    pub initial: Duration,
+    pub max: Duration,
+}
+
+impl Default for Backoff {
+    fn default() -> Backoff {
+        Backoff { initial: Duration::from_millis(100), max: Duration::from_secs(5) }
+    }
+}
+
+impl Backoff {
+    /// The delay before restart number `attempt` (0 for the first restart).
+    pub fn delay(&self, attempt: u32) -> Duration {
+        let factor = 1u32.checked_shl(attempt.min(31)).unwrap_or(u32::MAX);
+        self.initial.saturating_mul(factor).min(self.max)
+    }
+}
+
+/// What happens when a supervised process ends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum RestartPolicy {
+    /// Never start it again.
+    #[default]
+    Never,
+    /// Start it again after a failure (a non-zero exit or a signal), at most `max_restarts`
+    /// times within any `window`; a clean exit (status 0) is final.
+    OnFailure { max_restarts: u32, window: Duration, backoff: Backoff },
+    /// Start it again whenever it ends, however it ends, until the graph stops.
+    Always { backoff: Backoff },
+}
+
+impl RestartPolicy {
+    pub const NAMES: [&'static str; 3] = ["never", "on-failure", "always"];
+
+    /// `on-failure` with its defaults: 5 restarts per minute, back-off from 100 ms to 5 s.
+    pub fn on_failure() -> RestartPolicy {
+        RestartPolicy::OnFailure { max_restarts: 5, window: Duration::from_secs(60), backoff: Backoff::default() }
+    }
+
+    pub fn always() -> RestartPolicy {
+        RestartPolicy::Always { backoff: Backoff::default() }
+    }
+
+    /// `never`, `on-failure` (with defaults) or `always`.
+    pub fn parse(name: &str) -> Option<RestartPolicy> {
+        match name {
+            "never" => Some(RestartPolicy::Never),
+            "on-failure" => Some(RestartPolicy::on_failure()),
+            "always" => Some(RestartPolicy::always()),
+            _ => None,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            RestartPolicy::Never => "never",
+            RestartPolicy::OnFailure { .. } => "on-failure",
+            RestartPolicy::Always { .. } => "always",
+        }
+    }
 }

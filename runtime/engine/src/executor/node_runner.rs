@@ -12,13 +12,13 @@ use cellflow_api::{
 };
 use crossbeam_channel::Select;
 
-use super::StopSignal;
 use super::control::RunControl;
 use super::edge::{EdgeReceiver, EdgeSendError, EdgeSender};
 use super::events::{ErrorAction, Event, MessageSummary, NodeEnd, NodeErrorEvent, StopCause};
 use super::outlet::{Outlet, OutletError};
 use super::stats::NodeStats;
 use crate::model::ErrorPolicy;
+use crate::stop_signal::StopSignal;
 
 /// One input of a node, as its runner sees it.
 pub(crate) struct RunnerInput {
@@ -245,7 +245,7 @@ fn guarded<T>(call: impl FnOnce() -> Result<T, OperatorError>) -> CallOutcome<T>
     }
 }
 
-fn panic_text(payload: &(dyn Any + Send)) -> String {
+pub(crate) fn panic_text(payload: &(dyn Any + Send)) -> String {
     if let Some(s) = payload.downcast_ref::<&str>() {
         (*s).to_string()
     } else if let Some(s) = payload.downcast_ref::<String>() {
@@ -379,13 +379,24 @@ impl Emitter for NodeEmitter {
         self.settle(delivery)
     }
 
+    /// The observer shows the node id before every line, so a line that starts with it
+    /// already (`fragments: ...` from node `fragments`) loses that copy.
     fn log(&mut self, level: LogLevel, text: String) {
+        let text = match text.strip_prefix(self.node.as_str()).and_then(|rest| rest.strip_prefix(": ")) {
+            Some(rest) => rest.to_string(),
+            None => text,
+        };
         self.control.emit(&Event::Log { node: self.node.clone(), level, text });
     }
 
     fn progress(&mut self, done: u64, total: Option<u64>) {
         self.stats.record_progress(done, total);
         self.control.emit(&Event::Progress { node: self.node.clone(), done, total });
+    }
+
+    fn stage_progress(&mut self, stage: &str, done: u64, total: Option<u64>) {
+        self.stats.record_stage(stage, done, total);
+        self.control.emit(&Event::StageProgress { node: self.node.clone(), stage: stage.to_string(), done, total });
     }
 
     fn stop_requested(&self) -> bool {
