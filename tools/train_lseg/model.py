@@ -54,24 +54,6 @@ class LsegNet(nn.Module):
         self.up1 = nn.Sequential(conv_bn(c2 + c1, head, kernel=1), Separable(head, head))
         self.head = nn.Conv2d(head, embedding_dim, 1, bias=False)
 
-    @torch.no_grad()
-    def init_head(self, labels):
-        """Starts the projection in the labels' own subspace. The prompts' embeddings share a
-        large common part (cosines 0.5-0.8), so a random projection makes every pixel about as
-        close to every label and the cosine logits barely move: column 0 is the common
-        direction, then each label's own direction (embedding minus the mean, orthonormalised)
-        with both signs (the trunk's channels are non-negative after ReLU), the rest small."""
-        w = self.head.weight[:, :, 0, 0]  # [D, c]
-        k = labels.shape[0]
-        if 1 + 2 * k > w.shape[1]:
-            return
-        mean = labels.mean(0)
-        q, _ = torch.linalg.qr((labels - mean).t())  # [D, k] orthonormal
-        w.normal_(0, 0.01)
-        w[:, 0] = mean / mean.norm()
-        w[:, 1:1 + k] = q
-        w[:, 1 + k:1 + 2 * k] = -q
-
     def trunk(self, image):
         """The 32-channel stride-2 map the head projects into the embedding space."""
         x1 = self.stem(image)

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../../docs/graph.schema.json
 # graphs/ch4_reconstruction.yaml with the simulator's ground-truth labels (the sequence's
 # labels/ folder, carried inside the frames) instead of vision/lseg: the reference that the
 # LSeg-labelled map is compared with (per-vertex label accuracy, objects found). Same poses
