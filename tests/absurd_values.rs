@@ -224,6 +224,9 @@ fn harmless(op: &OperatorSpec, param: &ParamSpec, setting: &Setting) -> Option<P
         ParamType::FloatRows { columns, rows, min, max } => {
             ParamValue::from(vec![vec![clamp(0.0, *min, *max); *columns]; list_len(*rows)])
         }
+        ParamType::StringRows { rows, columns } => {
+            ParamValue::List(vec![ParamValue::List(vec![ParamValue::from("sweep"); list_len(*columns)]); list_len(*rows)])
+        }
         ParamType::Pose(PoseConvention::XyzQuaternion) => ParamValue::from([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
         ParamType::Pose(PoseConvention::XyzRotationVector) => ParamValue::from([0.0; 6]),
     })
