@@ -5,9 +5,10 @@
 //! its centre inside its true box. Real ONNX Runtime and the committed model; a missing runtime
 //! fails (`.ci/install-inference.sh`).
 //!
-//! The debug-build test runs a 10-frame prefix at 1.5 cm voxels; the whole sequence at the
-//! graph's 3/512 m voxels is `--ignored` (release: `cargo test --release -p cellflow-tests
-//! --test ch4_semantic_labels -- --ignored --nocapture` prints both accuracies).
+//! Both are `--ignored` (a 10-frame prefix at 1.5 cm voxels, about 8 minutes in a debug build;
+//! the whole sequence at the graph's 3/512 m voxels): `cargo test --release -p cellflow-tests
+//! --test ch4_semantic_labels -- --ignored --nocapture` prints both accuracies. CI runs the
+//! LSeg main job itself in release.
 
 use std::path::Path;
 use std::time::Instant;
@@ -112,6 +113,7 @@ fn compare(frames: usize, voxel: f64) -> [(f64, usize, f64, f64, Result<(), Stri
 }
 
 #[test]
+#[ignore = "about 8 minutes in a debug build: run in release (the main job in CI runs LSeg end to end)"]
 fn lseg_labels_the_map_of_a_prefix_nearly_as_well_as_the_ground_truth() {
     let [lseg, truth] = compare(10, 0.015);
     assert!(truth.0 > 0.95, "ground-truth labels: {:.4}", truth.0);
