@@ -225,7 +225,10 @@ fn harmless(op: &OperatorSpec, param: &ParamSpec, setting: &Setting) -> Option<P
             ParamValue::from(vec![vec![clamp(0.0, *min, *max); *columns]; list_len(*rows)])
         }
         ParamType::StringRows { rows, columns } => {
-            ParamValue::List(vec![ParamValue::List(vec![ParamValue::from("sweep"); list_len(*columns)]); list_len(*rows)])
+            ParamValue::List(vec![
+                ParamValue::List(vec![ParamValue::from("sweep"); list_len(*columns)]);
+                list_len(*rows)
+            ])
         }
         ParamType::Pose(PoseConvention::XyzQuaternion) => ParamValue::from([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
         ParamType::Pose(PoseConvention::XyzRotationVector) => ParamValue::from([0.0; 6]),
