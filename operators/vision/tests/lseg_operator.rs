@@ -69,7 +69,8 @@ fn the_bundled_cell_is_segmented_from_rgb_alone() {
             }
         }
         let accuracy = right as f64 / total as f64;
-        // The committed model scores about 0.9 here (docs/decisions.md); well above chance (1/9).
+        // The committed model passes this with pad and resize (metrics.json: 76 % at 320x240 on
+        // this cell); chance is 1/9.
         assert!(accuracy > 0.75, "{fit:?}: pixel accuracy {accuracy:.3} on the bundled cell");
     }
 }
