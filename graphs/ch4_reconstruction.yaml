@@ -41,7 +41,10 @@ nodes:
     inputs:
       frame: camera.rgbd
     # Label i is class id i + 1 (objects.classes below names the same ids); a word the image
-    # encoder never saw for a class can join it as a synonym (zero-shot).
+    # encoder never saw for a class can join it as a synonym (zero-shot). On the bundled cell
+    # the map's vertices carry their true class 89.8 % of the time (98.6 % with the
+    # simulator's labels) and all 7 objects are found, with spurious extra instances
+    # (docs/decisions.md).
     params:
       labels: [floor, wall, workstation, shelf, cabinet, table, chair, automated guided vehicle]
       synonyms: [[table, desk], [automated guided vehicle, mobile robot]]
