@@ -13,25 +13,28 @@
 //! Every type has a stable name (`cellflow/Image`, ...) that graph files and port specs use.
 //!
 //! Messages that more than one operator family reads live here too, whatever their wire kind:
-//! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/RobotState` and
-//! `cellflow/GeometricElements`, with their decoded values where families share them
+//! the small structured (JSON) payloads `cellflow/Trajectory`, `cellflow/CheckedTrajectory`,
+//! `cellflow/RobotState` and `cellflow/GeometricElements`, with their decoded values where families share them
 //! ([`Trajectory`]) and the checked field readers they decode with ([`fields`]).
 
 pub mod affordance;
 mod buffer;
 mod camera_info;
+mod checked_trajectory;
 mod clock;
 mod embeddings;
 pub mod fields;
 mod geometric_elements;
 mod image;
 mod kind;
+mod mark_set;
 mod mesh;
 mod occupancy_grid;
 mod point_cloud;
 mod pose;
 mod rgbd_frame;
 mod robot_state;
+mod semantic_map;
 mod structured;
 mod text;
 mod tick;
@@ -41,20 +44,27 @@ mod wire;
 pub use affordance::AffordanceLabel;
 pub use buffer::{HeapBuffer, MessageBuf, Storage};
 pub use camera_info::{CameraInfo, CameraInfoView, Distortion, Intrinsics};
+pub use checked_trajectory::{
+    CheckedLimits, CheckedStart, CheckedTrajectory, CheckedTrajectoryMsg, JointSample, StartSource,
+};
 pub use clock::monotonic_ns;
 pub use embeddings::{EmbeddingsMsg, UNIT_NORM_TOLERANCE};
 pub use fields::{FieldError, PoseMsg};
 pub use geometric_elements::{ContactMsg, FaceMsg, GeometricElementsMsg, ObjectElementsMsg};
 pub use image::{Encoding, Image, ImageMeta, ImageRef, ImageView};
 pub use kind::{MessageKind, type_names};
+pub use mark_set::{MAX_LEVEL, Mark, MarkRecord, MarkSet, MarkSetMeta, MarkSetView, NO_CLASS, ViewTransform};
 pub use mesh::{Mesh, MeshView};
 pub use occupancy_grid::OccupancyGridMsg;
 pub use point_cloud::{PointCloud, PointCloudParts, PointCloudView};
 pub use pose::{Pose, PoseMeta, PoseView};
 pub use rgbd_frame::{RgbdFrame, RgbdFrameView};
 pub use robot_state::{MotionState, RobotStateMsg};
+pub use semantic_map::{SemanticMap, SemanticObject};
 pub use structured::{Structured, StructuredView};
 pub use text::{Text, TextView};
 pub use tick::{Tick, TickView};
 pub use trajectory::{Trajectory, TrajectoryMsg, Waypoint, WaypointMsg};
+/// The wire version this build writes and reads (recordings name it on every native channel).
+pub use wire::VERSION as WIRE_VERSION;
 pub use wire::{Envelope, MessageLayout, RawMessage, SectionRef, WireError};

@@ -2,8 +2,8 @@
 # graphs/ch4_reconstruction.yaml with the simulator's ground-truth labels (the sequence's
 # labels/ folder, carried inside the frames) instead of vision/lseg: the reference that the
 # LSeg-labelled map is compared with (per-vertex label accuracy, objects found). Same poses
-# (estimated by recon/fragments), same TSDF, mesh and objects. Relative paths resolve against
-# this file.
+# (estimated by recon/fragments, sent on fragments.pose), same TSDF, mesh and objects.
+# Relative paths resolve against this file.
 #
 #   cellflow run tests/graphs/ok/ch4_ground_truth_labels.yaml
 graph: ch4-reconstruction-ground-truth-labels
@@ -24,6 +24,7 @@ nodes:
     op: recon/tsdf
     inputs:
       frame: fragments.frame
+      pose: fragments.pose
     # 3/512 m voxels (Open3D's reconstruction system: a 3 m cube at 512³), 0.04 m truncation
     # (the thesis' tsdf_trunc), depth 0.3–3 m.
     params: { voxel: 0.005859375, trunc: 0.04, depth_min: 0.3, depth_max: 3.0 }
@@ -37,8 +38,8 @@ nodes:
     inputs:
       mesh: mesh.mesh
     params:
-      classes: floor,wall,workstation,shelf,cabinet,table,chair,agv
-      skip_classes: floor,wall
+      classes: [floor, wall, workstation, shelf, cabinet, table, chair, agv]
+      skip_classes: [floor, wall]
       gap: 0.05
       min_vertices: 200
   obstacles:
@@ -50,8 +51,9 @@ nodes:
     op: io/write-files
     inputs:
       mesh: mesh.mesh
-      # tsdf.trajectory lists the pose each integrated frame carried: the fragments' estimate.
-      trajectory: tsdf.trajectory
+      # The fragments' estimate, one pose per frame.
+      trajectory: fragments.trajectory
+      fragments_report: fragments.report
       objects: objects.objects
       obstacle_map: obstacles.grid
       obstacle_map_preview: obstacles.image

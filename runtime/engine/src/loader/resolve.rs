@@ -4,8 +4,9 @@
 //! overrides applied, defaults filled in, required ones present, relative paths resolved;
 //! every input port is declared (or the operator takes variadic inputs) and every required
 //! one is wired. Across nodes: every input reads from an existing node and output; the inputs
-//! form no cycle; and, in topological order, every input receives the message type it
-//! declares (`SameAs` outputs take the type wired to their input). A problem in one node does
+//! form no cycle, except through feedback inputs (`policy: latest`), which are left out of the
+//! order; and, in topological order, every input receives the message type it declares
+//! (`SameAs` outputs take the type wired to their input), feedback inputs last. A problem in one node does
 //! not hide problems in others: what cannot be checked because of an earlier problem (the
 //! ports of an unknown operator) is skipped, not reported twice.
 
@@ -18,13 +19,13 @@ use cellflow_api::{OperatorSpec, ParamType, ParamValue, Params, PortSpec, PortTy
 use cellflow_schemas::type_names;
 
 use super::DiagnosticSink;
-use super::document::{GraphDoc, InputDoc, NodeDoc};
+use super::document::{GraphDoc, InputDoc, NodeDoc, RecordDoc};
 use super::input_source::SourceRef;
 use super::nearest::{quoted_list, suggestion};
 use super::param_value::{self, ParamProblem, ProblemKind};
 use super::yaml_tree::{self, Position, YamlNode, YamlValue};
 use crate::diagnostic::DiagnosticKind;
-use crate::model::{Graph, InputSource, Node, NodeInput, NodeOutput};
+use crate::model::{Graph, InputSource, Node, NodeInput, NodeOutput, RecordSpec};
 use crate::overrides::Override;
 
 /// The message type name recorded for an output whose type cannot be known before running
@@ -41,12 +42,24 @@ struct NodeState<'a> {
     spec: Option<&'a OperatorSpec>,
     params: Params,
     /// Indices of the upstream node of each input in `doc.inputs` (None for timers, malformed
-    /// sources and unknown nodes).
+    /// sources, unknown nodes and feedback inputs).
     upstream: Vec<Option<usize>>,
+    /// The upstream node of each feedback input (`policy: latest`), kept out of the cycle check
+    /// and the topological order.
+    feedback_upstream: Vec<Option<usize>>,
     /// Resolved type of each input in `doc.inputs` (None: unknown because of another problem).
     input_types: Vec<Option<String>>,
-    /// Resolved type of each output in `spec.outputs`.
+    /// The node's output ports: the spec's, or those the file declares for an operator with
+    /// variadic outputs.
+    outputs: Vec<(String, PortType)>,
+    /// Resolved type of each output in `outputs`.
     output_types: Vec<Option<String>>,
+}
+
+impl NodeState<'_> {
+    fn output_index(&self, name: &str) -> Option<usize> {
+        self.outputs.iter().position(|(n, _)| n == name)
+    }
 }
 
 pub(super) fn resolve(
@@ -82,14 +95,40 @@ pub(super) fn resolve(
     link_upstream(&mut states, &index, &ids, sink);
     check_outputs_exist(&states, sink);
     let order = topological_order(&states, sink);
-    resolve_types(&mut states, &order, sink);
+    resolve_types(&mut states, &order, registry, sink);
 
     let name = doc.name.as_ref()?.value.clone();
     if !sink.is_empty() || order.len() != states.len() {
         return None;
     }
     let nodes = order.iter().map(|&i| build_node(&states, i)).collect::<Option<Vec<Node>>>()?;
-    Some(Graph { name, nodes })
+    let mut graph = Graph { name, nodes, record: None };
+    if let Some(record) = &doc.record {
+        graph.record = Some(resolve_record(&graph, record, base_dir, sink)?);
+    }
+    sink.is_empty().then_some(graph)
+}
+
+/// The `record:` block against the built graph: every topic pattern must name an output.
+fn resolve_record(graph: &Graph, record: &RecordDoc, base_dir: &Path, sink: &mut DiagnosticSink) -> Option<RecordSpec> {
+    let path = record.path.as_ref()?;
+    let patterns = record.topics.as_ref().map_or_else(|| vec!["all".to_string()], |t| t.value.clone());
+    match graph.select_outputs(&patterns, &record.encoding, &record.encodings) {
+        Ok(ports) => Some(RecordSpec {
+            path: PathBuf::from(resolve_file_path(base_dir, &path.value)),
+            ports,
+            compression: record.compression.clone(),
+            policy: record.policy.clone(),
+            queue: record.queue,
+            images: record.images.clone(),
+        }),
+        Err(problem) => {
+            let pos = record.topics.as_ref().map_or(record.pos, |t| t.pos);
+            let hint = "topics are `NODE.OUTPUT`, with `*` and `?` globs, or `all`".to_string();
+            sink.error(DiagnosticKind::UnknownOutput, pos, format!("`record`: {problem}"), Some(hint));
+            None
+        }
+    }
 }
 
 fn resolve_node<'a>(
@@ -112,7 +151,9 @@ fn resolve_node<'a>(
         spec,
         params: Params::new(),
         upstream: vec![None; doc.inputs.len()],
+        feedback_upstream: vec![None; doc.inputs.len()],
         input_types: vec![None; doc.inputs.len()],
+        outputs: Vec::new(),
         output_types: Vec::new(),
     };
     // Without an operator there is nothing to check parameters, ports or overrides against;
@@ -120,8 +161,42 @@ fn resolve_node<'a>(
     let Some(spec) = spec else { return state };
     state.params = resolve_params(doc, spec, overrides, base_dir, sink);
     check_inputs(doc, spec, sink);
-    state.output_types = vec![None; spec.outputs.len()];
+    state.outputs = declared_outputs(doc, spec, sink);
+    state.output_types = vec![None; state.outputs.len()];
     state
+}
+
+/// The spec's outputs, or, for an operator with variadic outputs, the file's `outputs:`.
+fn declared_outputs(doc: &NodeDoc, spec: &OperatorSpec, sink: &mut DiagnosticSink) -> Vec<(String, PortType)> {
+    if !spec.variadic_outputs {
+        if let Some((name, _)) = doc.outputs.first() {
+            let message = format!("`{}` has fixed outputs; `outputs:` is only for operators that take any", spec.name);
+            let names: Vec<&str> = spec.outputs.iter().map(|p| p.name).collect();
+            let hint = format!("its outputs are {}; remove `outputs:`", quoted_list(&names));
+            sink.error(DiagnosticKind::UnknownField, name.pos, message, Some(hint));
+        }
+        return spec.outputs.iter().map(|p| (p.name.to_string(), p.ty.clone())).collect();
+    }
+    let mut outputs = Vec::new();
+    for (name, ty) in &doc.outputs {
+        let port = if ty.value == UNKNOWN_TYPE {
+            PortType::Any
+        } else if ty.value.contains('/') && !ty.value.starts_with('/') && !ty.value.ends_with('/') {
+            PortType::Named(crate::model::intern(&ty.value))
+        } else {
+            let message = format!("`{}` is not a message type name", ty.value);
+            let hint = "message types are written `cellflow/Image`, `cellflow/RgbdFrame`, ...".to_string();
+            sink.error(DiagnosticKind::InvalidValue, ty.pos, message, Some(hint));
+            continue;
+        };
+        outputs.push((name.value.clone(), port));
+    }
+    if outputs.is_empty() && doc.outputs.is_empty() {
+        let message = format!("node `{}` (`{}`) declares no outputs", doc.id.value, spec.name);
+        let hint = "add `outputs: { NAME: TYPE }`, e.g. `outputs: { camera.rgbd: cellflow/RgbdFrame }`".to_string();
+        sink.error(DiagnosticKind::MissingField, doc.id.pos, message, Some(hint));
+    }
+    outputs
 }
 
 fn resolve_params(
@@ -332,6 +407,7 @@ fn link_upstream(states: &mut [NodeState], index: &HashMap<&str, usize>, ids: &[
             let Some(source) = &input.source else { continue };
             match &source.source {
                 SourceRef::Node { node, .. } => match index.get(node.as_str()) {
+                    Some(&j) if input.feedback => state.feedback_upstream[k] = Some(j),
                     Some(&j) => state.upstream[k] = Some(j),
                     None => {
                         let message = format!(
@@ -351,12 +427,14 @@ fn link_upstream(states: &mut [NodeState], index: &HashMap<&str, usize>, ids: &[
 fn check_outputs_exist(states: &[NodeState], sink: &mut DiagnosticSink) {
     for state in states {
         for (k, input) in state.doc.inputs.iter().enumerate() {
-            let (Some(j), Some(source)) = (state.upstream[k], &input.source) else { continue };
+            let (Some(j), Some(source)) = (state.upstream[k].or(state.feedback_upstream[k]), &input.source) else {
+                continue;
+            };
             let SourceRef::Node { node, output } = &source.source else { continue };
             let Some(upstream_spec) = states[j].spec else { continue };
-            if upstream_spec.find_output(output).is_none() {
+            if states[j].output_index(output).is_none() {
                 let message = format!("node `{node}` (`{}`) has no output `{output}`", upstream_spec.name);
-                let names = upstream_spec.outputs.iter().map(|p| p.name);
+                let names = states[j].outputs.iter().map(|(n, _)| n.as_str());
                 let hint = suggestion(output, names, &format!("`{}` has outputs", upstream_spec.name), "");
                 sink.error(DiagnosticKind::UnknownOutput, source.output_pos, message, Some(hint));
             }
@@ -440,24 +518,28 @@ fn report_cycles(states: &[NodeState], indegree: &[usize], sink: &mut Diagnostic
         } else {
             format!("the inputs form a cycle: {}", names.join(" -> "))
         };
-        let hint = "graphs must be acyclic; remove one of these inputs or feed it from another node".to_string();
+        let hint = "a cycle needs a feedback edge: mark one of these inputs `{ from: NODE.OUTPUT, policy: latest }` (it holds only the newest message and never blocks), or remove it".to_string();
         sink.error(DiagnosticKind::Cycle, pos, message, Some(hint));
     }
 }
 
 /// In topological order: the type each input receives, checked against its port, and the
-/// type each output carries.
-fn resolve_types(states: &mut [NodeState], order: &[usize], sink: &mut DiagnosticSink) {
+/// type each output carries; then the feedback inputs, whose upstream may come later in that
+/// order (a pass-through output of a feedback input is typed `any`).
+fn resolve_types(states: &mut [NodeState], order: &[usize], registry: &Registry, sink: &mut DiagnosticSink) {
     for &i in order {
+        for k in 0..states[i].doc.inputs.len() {
+            if states[i].feedback_upstream[k].is_some() {
+                states[i].input_types[k] = Some(UNKNOWN_TYPE.to_string());
+            }
+        }
         let Some(spec) = states[i].spec else { continue };
         let doc = states[i].doc;
         for (k, input) in doc.inputs.iter().enumerate() {
             let (Some(j), Some(source)) = (states[i].upstream[k], &input.source) else { continue };
             let SourceRef::Node { output, .. } = &source.source else { continue };
-            let received = states[j]
-                .spec
-                .and_then(|s| s.output_index(output))
-                .and_then(|o| states[j].output_types.get(o).cloned().flatten());
+            let received =
+                states[j].output_index(output).and_then(|o| states[j].output_types.get(o).cloned().flatten());
             states[i].input_types[k] = received;
         }
         let state = &states[i];
@@ -465,12 +547,12 @@ fn resolve_types(states: &mut [NodeState], order: &[usize], sink: &mut Diagnosti
             let (Some(port), Some(received)) = (input_port(spec, &input.port.value), &state.input_types[k]) else {
                 continue;
             };
-            check_type(states, i, input, port.ty(), received, sink);
+            check_type(states, i, input, port.ty(), received, registry, sink);
         }
-        let outputs: Vec<Option<String>> = spec
+        let outputs: Vec<Option<String>> = state
             .outputs
             .iter()
-            .map(|port| match &port.ty {
+            .map(|(_, ty)| match ty {
                 PortType::Named(name) => Some((*name).to_string()),
                 PortType::Any => Some(UNKNOWN_TYPE.to_string()),
                 PortType::SameAs(input) => match state.doc.inputs.iter().position(|x| x.port.value == *input) {
@@ -481,6 +563,22 @@ fn resolve_types(states: &mut [NodeState], order: &[usize], sink: &mut Diagnosti
             .collect();
         states[i].output_types = outputs;
     }
+    for &i in order {
+        let Some(spec) = states[i].spec else { continue };
+        let doc = states[i].doc;
+        for (k, input) in doc.inputs.iter().enumerate() {
+            let (Some(j), Some(source)) = (states[i].feedback_upstream[k], &input.source) else { continue };
+            let SourceRef::Node { output, .. } = &source.source else { continue };
+            let received = states[j]
+                .spec
+                .and_then(|s| s.output_index(output))
+                .and_then(|o| states[j].output_types.get(o).cloned().flatten());
+            states[i].input_types[k] = received.clone();
+            if let (Some(port), Some(received)) = (input_port(spec, &input.port.value), received) {
+                check_type(states, i, input, port.ty(), &received, registry, sink);
+            }
+        }
+    }
 }
 
 fn check_type(
@@ -489,6 +587,7 @@ fn check_type(
     input: &InputDoc,
     expected: &PortType,
     received: &str,
+    registry: &Registry,
     sink: &mut DiagnosticSink,
 ) {
     let PortType::Named(expected) = expected else { return };
@@ -509,24 +608,50 @@ fn check_type(
         SourceRef::Node { node, .. } => states
             .iter()
             .find(|s| s.doc.id.value == *node)
-            .and_then(|s| s.spec.map(|spec| (s, spec)))
-            .map(|(s, spec)| {
-                spec.outputs
+            .map(|s| {
+                s.outputs
                     .iter()
                     .zip(&s.output_types)
                     .filter(|(_, ty)| ty.as_deref() == Some(*expected))
-                    .map(|(p, _)| p.name)
+                    .map(|((name, _), _)| name.as_str())
                     .collect()
             })
             .unwrap_or_default(),
         SourceRef::Timer(_) => Vec::new(),
     };
-    let hint = if alternatives.is_empty() {
-        format!("wire an output of type {expected}, or convert the message in a node in between")
-    } else {
+    let hint = if !alternatives.is_empty() {
         format!("outputs of that node with type {expected}: {}", quoted_list(&alternatives))
+    } else {
+        producer_hint(registry, received, expected)
     };
     sink.error(DiagnosticKind::TypeMismatch, source.pos, message, Some(hint));
+}
+
+/// Where `expected` can come from, from the registry: the operators that turn `received` into
+/// it (a node to put in between), else every operator with an output of that type.
+fn producer_hint(registry: &Registry, received: &str, expected: &str) -> String {
+    let is = |ty: &PortType, name: &str| matches!(ty, PortType::Named(n) if *n == name);
+    let mut converters = Vec::new();
+    let mut producers = Vec::new();
+    for entry in registry.iter() {
+        let spec = &entry.spec;
+        for output in spec.outputs.iter().filter(|p| is(&p.ty, expected)) {
+            let text = format!("`{}` (output `{}`)", spec.name, output.name);
+            if spec.inputs.iter().any(|p| is(&p.ty, received) || p.ty == PortType::Any) {
+                converters.push(text);
+            } else {
+                producers.push(text);
+            }
+        }
+    }
+    match (converters.as_slice(), producers.as_slice()) {
+        ([one], _) => format!("put {one} in between: it takes {received} and produces {expected}"),
+        ([_, ..], _) => {
+            format!("put one of {} in between: they take {received} and produce {expected}", converters.join(", "))
+        }
+        ([], [_, ..]) => format!("wire an output of type {expected}: {} produce it", producers.join(", ")),
+        ([], []) => format!("wire an output of type {expected}, or convert the message in a node in between"),
+    }
 }
 
 fn build_node(states: &[NodeState], i: usize) -> Option<Node> {
@@ -554,18 +679,19 @@ fn build_node(states: &[NodeState], i: usize) -> Option<Node> {
                 name: input.port.value.clone(),
                 source,
                 type_name: state.input_types[k].clone().unwrap_or_else(|| UNKNOWN_TYPE.to_string()),
-                queue: input.queue.unwrap_or(default_queue).max(1),
+                queue: if input.feedback { 1 } else { input.queue.unwrap_or(default_queue).max(1) },
                 policy: input.policy.unwrap_or(default_policy),
+                feedback: input.feedback,
                 spin: Duration::from_micros(input.spin_us.unwrap_or(0)),
             })
         })
         .collect::<Option<Vec<NodeInput>>>()?;
-    let outputs = spec
+    let outputs = state
         .outputs
         .iter()
         .zip(&state.output_types)
-        .map(|(port, ty)| NodeOutput {
-            name: port.name.to_string(),
+        .map(|((name, _), ty)| NodeOutput {
+            name: name.clone(),
             type_name: ty.clone().unwrap_or_else(|| UNKNOWN_TYPE.to_string()),
         })
         .collect();
