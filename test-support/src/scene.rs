@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use cellflow_camera::sim::{
-    CameraPath, Scene, SceneError, SceneObject, ScenePart, SensorNoise, Solid, Texture, Waypoint,
+    CameraPath, Lighting, Scene, SceneError, SceneObject, ScenePart, SensorNoise, Solid, Texture, Waypoint,
 };
 use cellflow_schemas::Intrinsics;
 use nalgebra::{Isometry3, Point3};
@@ -76,6 +76,7 @@ impl TestScene {
                 fps: 30.0,
                 path: CameraPath::Waypoints(vec![Waypoint { position: [0.0; 3], look_at: [1.0, 0.0, 0.0] }]),
                 noise: SensorNoise::default(),
+                lighting: Lighting::default(),
             },
         }
     }
@@ -107,7 +108,7 @@ impl TestScene {
             }
             self.sim.parts.push(ScenePart { solid: *solid, object });
         }
-        self.sim.objects.push(SceneObject { name: name.into(), label, colour, texture, min, max });
+        self.sim.objects.push(SceneObject { name: name.into(), label, colour, texture, texture_scale: 1.0, min, max });
         self
     }
 
