@@ -56,8 +56,9 @@ nodes:
     # Label i is class id i + 1 (objects.classes below names the same ids); a word the image
     # encoder never saw for a class can join it as a synonym (zero-shot). On the bundled cell
     # the map's vertices carry their true class 89.8 % of the time (98.6 % with the
-    # simulator's labels) and all 7 objects are found, with spurious extra instances
-    # (docs/decisions.md).
+    # simulator's labels) and all 7 objects are found, plus 5 spurious instances (the
+    # shelf's boards as a table, pieces of the table and workstation as agv; README.md,
+    # docs/decisions.md).
     params:
       labels: [floor, wall, workstation, shelf, cabinet, table, chair, automated guided vehicle]
       synonyms: [[table, desk], [automated guided vehicle, mobile robot]]
@@ -99,7 +100,11 @@ nodes:
       classes: [floor, wall, workstation, shelf, cabinet, table, chair, agv]
       skip_classes: [floor, wall]
       gap: 0.05
-      min_vertices: 200
+      # An instance needs 2000 mesh vertices, about 0.07 m² of surface at 3/512 m voxels
+      # (a 26 cm square): smaller pieces are label noise, not furniture. On the bundled cell
+      # the smallest true instance has 12 272 (LSeg labels) or 15 989 (ground truth);
+      # with LSeg labels this drops 9 of the 14 spurious instances that 200 kept.
+      min_vertices: 2000
   obstacles:
     op: recon/obstacle-map
     inputs:

@@ -41,7 +41,11 @@ nodes:
       classes: [floor, wall, workstation, shelf, cabinet, table, chair, agv]
       skip_classes: [floor, wall]
       gap: 0.05
-      min_vertices: 200
+      # An instance needs 2000 mesh vertices, about 0.07 m² of surface at 3/512 m voxels
+      # (a 26 cm square): smaller pieces are label noise, not furniture. On the bundled cell
+      # the smallest true instance has 12 272 (LSeg labels) or 15 989 (ground truth);
+      # with LSeg labels this drops 9 of the 14 spurious instances that 200 kept.
+      min_vertices: 2000
   obstacles:
     op: recon/obstacle-map
     inputs:
