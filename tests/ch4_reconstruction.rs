@@ -460,7 +460,7 @@ fn bad_frames_are_skipped_or_marked_never_a_panic() {
     let last = camera.last_error.as_deref().unwrap();
     assert!(last.contains("frame 3 skipped") && last.contains(&files[3].1.display().to_string()), "{last}");
     let tsdf = report.node("tsdf").unwrap();
-    assert_eq!((tsdf.errors, tsdf.messages_in), (0, 8), "four frames and their four poses: {tsdf:?}");
+    assert_eq!((tsdf.errors, tsdf.messages_in), (0, 12), "four frames, their poses and label images: {tsdf:?}");
     let trajectory = std::fs::read_to_string(out.path().join("trajectory.txt")).unwrap();
     assert_eq!(trajectory.lines().filter(|l| !l.starts_with('#')).count(), 4, "{trajectory}");
     let fragments: serde_json::Value =
