@@ -339,9 +339,14 @@ mod tests {
                 assert!(text.contains(port.name) && text.contains(&port.ty.describe()), "{text}");
             }
             for param in &entry.spec.params {
-                // The first word, not a prefix: `mode` must not find the line of `model`.
-                let line =
-                    text.lines().find(|l| l.split_whitespace().next() == Some(param.name)).expect("a line per param");
+                // The first word, not a prefix: `mode` must not find the line of `model`; and
+                // under `params:`, since a port may share a parameter's name (`vision/lseg`'s
+                // `labels`).
+                let line = text
+                    .lines()
+                    .skip_while(|l| *l != "params:")
+                    .find(|l| l.split_whitespace().next() == Some(param.name))
+                    .expect("a line per param");
                 match &param.default {
                     Some(default) => assert!(line.contains(&format!("default {default}")), "{line}"),
                     None => assert!(line.contains("required"), "{line}"),

@@ -119,7 +119,8 @@ fn a_recorded_ch4_run_decodes_in_python_and_replays_into_tsdf_with_identical_res
         assert!(metadata.contains(&"cellflow.graph") && metadata.contains(&"cellflow.parameters"));
     }
 
-    // Replay the estimated frames into the recorded graph's downstream half, recording again.
+    // Replay the estimated frames and the LSeg label images into the recorded graph's downstream
+    // half, recording again.
     let replayed = dir.path().join("replay.mcap");
     let second_out = dir.path().join("second");
     run_ok(
@@ -128,7 +129,7 @@ fn a_recorded_ch4_run_decodes_in_python_and_replays_into_tsdf_with_identical_res
             .arg(&recorded)
             .args([
                 "--topics",
-                "fragments.frame,fragments.pose,fragments.trajectory,fragments.report",
+                "fragments.frame,fragments.pose,fragments.trajectory,fragments.report,lseg.labels",
                 "--rate",
                 "max",
                 "--set",
@@ -141,6 +142,7 @@ fn a_recorded_ch4_run_decodes_in_python_and_replays_into_tsdf_with_identical_res
     let second = native_payloads(&replayed);
     assert_eq!(second.get("replay.fragments.frame"), first.get("fragments.frame"), "the replayed bytes");
     assert_eq!(second.get("replay.fragments.pose"), first.get("fragments.pose"), "the replayed poses");
+    assert_eq!(second.get("replay.lseg.labels"), first.get("lseg.labels"), "the replayed label images");
     for topic in ["tsdf.mesh", "mesh.mesh", "objects.objects", "obstacles.grid"] {
         assert!(first.contains_key(topic), "{topic} was recorded");
         let (a, b) = (&first[topic], second.get(topic).expect("replayed topic recorded"));
