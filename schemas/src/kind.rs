@@ -26,6 +26,8 @@ pub mod type_names {
     pub const ROBOT_STATE: &str = "cellflow/RobotState";
     /// Structured schema of [`crate::GeometricElementsMsg`].
     pub const GEOMETRIC_ELEMENTS: &str = "cellflow/GeometricElements";
+    /// Structured schema of [`crate::EmbeddingsMsg`].
+    pub const EMBEDDINGS: &str = "cellflow/Embeddings";
     /// Numbered marks over an image, for a planner ([`crate::MarkSet`]).
     pub const MARK_SET: &str = "cellflow/MarkSet";
     /// Structured schema of [`crate::SemanticMap`].

@@ -26,6 +26,7 @@ mod buffer;
 mod camera_info;
 mod checked_trajectory;
 mod clock;
+mod embeddings;
 mod encoded_image;
 pub mod fields;
 mod geometric_elements;
@@ -53,6 +54,7 @@ pub use checked_trajectory::{
     CheckedLimits, CheckedStart, CheckedTrajectory, CheckedTrajectoryMsg, JointSample, StartSource,
 };
 pub use clock::monotonic_ns;
+pub use embeddings::{EmbeddingsMsg, UNIT_NORM_TOLERANCE};
 pub use encoded_image::{EncodedImage, EncodedImageView, ImageFormat};
 pub use fields::{FieldError, PoseMsg};
 pub use geometric_elements::{

@@ -308,8 +308,13 @@ pub fn seed_messages() -> Vec<MessageBuf> {
         centroid: [0.1, 0.0, 0.2],
         grasp_centroid: Some([0.1, 0.0, 0.25]),
         axis: [0.0, 0.0, 1.0],
-        faces: vec![FaceMsg { centroid: [0.1, 0.0, 0.3], normal: [0.0, 0.0, 1.0], point_count: 40 }],
+        faces: vec![FaceMsg { centroid: [0.1, 0.0, 0.3], normal: [0.0, 0.0, 1.0], point_count: 40, confidence: None }],
         contact_centre: [0.1, 0.0, 0.3],
+        tangent: Some([1.0, 0.0, 0.0]),
+        tip: None,
+        half_width: Some(0.01),
+        shape: None,
+        confidence: None,
     };
     let elements = GeometricElementsMsg {
         function: AffordanceLabel::Hammer,

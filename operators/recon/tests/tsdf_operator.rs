@@ -251,6 +251,43 @@ fn a_frame_whose_labels_never_come_is_integrated_without_them_after_label_wait_m
 }
 
 #[test]
+fn label_images_wait_with_their_frames_for_poses_that_come_after_label_wait_messages() {
+    // The main job's order: every frame and its label image first, the poses only when the
+    // sequence ends, long after `label_wait` messages.
+    let pairs = frames_and_label_images(4);
+    let poses: Vec<MessageBuf> = orbit(Point3::new(1.2, 0.15, 0.15), 0.8, 4)
+        .into_iter()
+        .enumerate()
+        .map(|(i, pose)| pose_message(1000 + i as u64, pose))
+        .collect();
+    let params = Params::new()
+        .with("voxel", 0.02)
+        .with("trunc", 0.06)
+        .with("depth_min", 0.1)
+        .with("depth_max", 2.0)
+        .with("label_wait", 2i64);
+    let ctx = InitContext { node_id: "tsdf".into(), input_names: vec!["frame".into(), "pose".into(), "labels".into()] };
+    let mut op = TsdfOperator::new(&params, &ctx).unwrap();
+    let mut order: Vec<(&str, &MessageBuf)> = pairs.iter().flat_map(|(f, l)| [("frame", f), ("labels", l)]).collect();
+    order.extend(poses.iter().map(|p| ("pose", p)));
+    let spec = TsdfOperator::spec();
+    let mut sink = RecordingEmitter::default();
+    for (port, message) in &order {
+        let mut out = sink.outputs(&spec);
+        let index = ["frame", "pose", "labels"].iter().position(|p| p == port).unwrap();
+        op.on_input(Input { port, index, message }, &mut out).unwrap();
+    }
+    let mut out = sink.outputs(&spec);
+    op.on_stop(&mut out).unwrap();
+    assert_eq!(counts(&sink.logs), (4, 0));
+    assert!(sink.logs.iter().all(|(level, _)| *level < LogLevel::Warn), "{:?}", sink.logs);
+    let mesh = MeshView::parse(&sink.sent[0].1).unwrap();
+    let labels = mesh.label.expect("labels came on the labels input");
+    let labelled = labels.iter().filter(|&&l| l != cellflow_recon::NO_LABEL).count();
+    assert!(labelled * 10 > labels.len() * 9, "{labelled} of {} vertices labelled", labels.len());
+}
+
+#[test]
 fn a_label_image_of_the_wrong_size_skips_its_frame_with_an_error_naming_its_stamp() {
     let pairs = frames_and_label_images(2);
     let wrong = Image::new(SMALL_CAMERA.width / 2, SMALL_CAMERA.height, Encoding::Label16)

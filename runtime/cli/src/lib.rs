@@ -21,6 +21,7 @@ pub fn builtin_registry() -> Registry {
     cellflow_plan::register(&mut registry);
     cellflow_recon::register(&mut registry);
     cellflow_robot::register(&mut registry);
+    cellflow_text::register(&mut registry);
     cellflow_vision::register(&mut registry);
     registry
 }

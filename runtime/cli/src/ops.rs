@@ -106,6 +106,10 @@ fn spec_json(spec: &OperatorSpec) -> serde_json::Value {
                 ty["min"] = serde_json::json!(min);
                 ty["max"] = serde_json::json!(max);
             }
+            ParamType::StringRows { rows, columns } => {
+                ty["rows"] = serde_json::json!(rows);
+                ty["columns"] = serde_json::json!(columns);
+            }
             ParamType::Pose(convention) => {
                 ty["convention"] = serde_json::json!(convention);
                 ty["len"] = serde_json::json!(convention.len());
@@ -152,6 +156,7 @@ fn param_kind(ty: &ParamType) -> &'static str {
         ParamType::FloatList { .. } => "float-list",
         ParamType::StringList { .. } => "string-list",
         ParamType::FloatRows { .. } => "float-rows",
+        ParamType::StringRows { .. } => "string-rows",
         ParamType::Pose(_) => "pose",
     }
 }
@@ -257,6 +262,9 @@ fn param_type_text(ty: &ParamType) -> String {
                 if each.is_empty() { String::new() } else { format!(", each{each}") }
             )
         }
+        ParamType::StringRows { rows, columns } => {
+            format!("list of {} of {}", rows.describe("rows"), columns.describe("strings"))
+        }
         ParamType::Pose(PoseConvention::XyzQuaternion) => "pose [x, y, z, qx, qy, qz, qw]".into(),
         ParamType::Pose(PoseConvention::XyzRotationVector) => "pose [x, y, z, rx, ry, rz]".into(),
     }
@@ -331,9 +339,14 @@ mod tests {
                 assert!(text.contains(port.name) && text.contains(&port.ty.describe()), "{text}");
             }
             for param in &entry.spec.params {
-                // The first word, not a prefix: `mode` must not find the line of `model`.
-                let line =
-                    text.lines().find(|l| l.split_whitespace().next() == Some(param.name)).expect("a line per param");
+                // The first word, not a prefix: `mode` must not find the line of `model`; and
+                // under `params:`, since a port may share a parameter's name (`vision/lseg`'s
+                // `labels`).
+                let line = text
+                    .lines()
+                    .skip_while(|l| *l != "params:")
+                    .find(|l| l.split_whitespace().next() == Some(param.name))
+                    .expect("a line per param");
                 match &param.default {
                     Some(default) => assert!(line.contains(&format!("default {default}")), "{line}"),
                     None => assert!(line.contains("required"), "{line}"),

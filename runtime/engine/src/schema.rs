@@ -188,6 +188,10 @@ fn param_schema(param: &ParamSpec) -> Value {
             let row = array_of(Value::Object(number_schema("number", *min, *max)), *columns, Some(*columns));
             array_of(Value::Object(row), rows.min, rows.max)
         }
+        ParamType::StringRows { rows, columns } => {
+            let row = array_of(json!({ "type": "string", "minLength": 1 }), columns.min, columns.max);
+            array_of(Value::Object(row), rows.min, rows.max)
+        }
         ParamType::Pose(convention) => array_of(json!({ "type": "number" }), convention.len(), Some(convention.len())),
     };
     schema.insert("description".into(), json!(param_description(param)));

@@ -27,7 +27,12 @@
 //!     arm: { position: [1.1, 3.4, 1.6], look_at: [1.1, 4.3, 0.9] }   # up: [x, y, z] optional
 //!     # `top-down` is built in: straight down at the whole room (or every object), north up
 //! sensor: { depth_scale: 5000, noise_k: 0.0015, dropout: 0.005, edge_holes: 0.6, seed: 7 }
+//! lighting: { direction: [0.3, 0.5, 0.81], ambient: 0.7, diffuse: 0.3, exposure: 1.0 }   # optional, see lighting.rs
 //! ```
+//!
+//! Optional looks (defaults = the fixed look above): an object's `texture_scale` (texel and
+//! pattern size, 1 = 2 cm texels); the room's `floor_colour`, `floor_texture`, `wall_colours`
+//! (four: south, north, west, east) and `wall_texture`; texture `grid` and `plain`.
 //!
 //! World frame: z up, metres; the floor is the plane z = 0.
 
@@ -38,6 +43,7 @@ use cellflow_schemas::Intrinsics;
 use serde::Deserialize;
 
 use super::geometry::Solid;
+use super::lighting::Lighting;
 use super::noise::SensorNoise;
 use super::path::{CameraPath, Viewpoint};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -69,6 +75,8 @@ struct SceneFile {
     camera: CameraFile,
     #[serde(default)]
     sensor: SensorNoise,
+    #[serde(default)]
+    lighting: Lighting,
 }
 
 #[derive(Deserialize)]
@@ -82,6 +90,14 @@ struct RoomFile {
     floor_class: String,
     #[serde(default = "default_wall_class")]
     wall_class: String,
+    #[serde(default = "default_floor_colour")]
+    floor_colour: [u8; 3],
+    #[serde(default = "default_floor_texture")]
+    floor_texture: Texture,
+    #[serde(default = "default_wall_colours")]
+    wall_colours: [[u8; 3]; 4],
+    #[serde(default = "default_wall_texture")]
+    wall_texture: Texture,
 }
 
 fn default_wall_thickness() -> f64 {
@@ -93,6 +109,21 @@ fn default_floor_class() -> String {
 fn default_wall_class() -> String {
     "wall".into()
 }
+fn default_floor_colour() -> [u8; 3] {
+    [150, 150, 140]
+}
+fn default_floor_texture() -> Texture {
+    Texture::Checker
+}
+fn default_wall_colours() -> [[u8; 3]; 4] {
+    [[170, 185, 200], [200, 190, 170], [180, 200, 180], [200, 180, 190]]
+}
+fn default_wall_texture() -> Texture {
+    Texture::Stripes
+}
+fn unit_scale() -> f64 {
+    1.0
+}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -102,6 +133,8 @@ struct ObjectFile {
     colour: [u8; 3],
     #[serde(default)]
     texture: Texture,
+    #[serde(default = "unit_scale")]
+    texture_scale: f64,
     parts: Vec<PartFile>,
 }
 
@@ -156,6 +189,10 @@ pub enum Texture {
     Checker,
     /// Soft stripes along the first surface axis, plus the hash.
     Stripes,
+    /// Dark lines every 20 cm on both surface axes (tiles, pegboard), plus the hash.
+    Grid,
+    /// The base colour with a faint hash (a painted surface).
+    Plain,
 }
 
 /// One solid of the scene with what a pixel that sees it records.
@@ -174,6 +211,8 @@ pub struct SceneObject {
     pub label: u16,
     pub colour: [u8; 3],
     pub texture: Texture,
+    /// Texel and pattern size relative to the 2 cm default.
+    pub texture_scale: f64,
     /// Axis-aligned bounds of its parts.
     pub min: [f64; 3],
     pub max: [f64; 3],
@@ -194,6 +233,7 @@ pub struct Scene {
     /// Named fixed views of the scene file (`camera.viewpoints`); `top-down` is built in.
     pub viewpoints: BTreeMap<String, Viewpoint>,
     pub noise: SensorNoise,
+    pub lighting: Lighting,
 }
 
 /// The name of the built-in view from above.
@@ -224,7 +264,7 @@ impl Scene {
         };
         let mut objects = Vec::new();
         let mut parts = Vec::new();
-        let mut add = |name: String, label: u16, colour, texture, solids: Vec<Solid>| {
+        let mut add = |name: String, label: u16, colour, texture, texture_scale, solids: Vec<Solid>| {
             let object = objects.len();
             let (mut min, mut max) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
             for solid in solids {
@@ -235,7 +275,7 @@ impl Scene {
                 }
                 parts.push(ScenePart { solid, object });
             }
-            objects.push(SceneObject { name, label, colour, texture, min, max });
+            objects.push(SceneObject { name, label, colour, texture, texture_scale, min, max });
         };
 
         if let Some(room) = &file.room {
@@ -253,8 +293,9 @@ impl Scene {
             add(
                 "floor".into(),
                 floor,
-                [150, 150, 140],
-                Texture::Checker,
+                room.floor_colour,
+                room.floor_texture,
+                1.0,
                 vec![Solid::Box { min: [-w, -w, -w], max: [sx + w, sy + w, 0.0] }],
             );
             let walls = [
@@ -264,8 +305,7 @@ impl Scene {
                 ("wall_east", [sx, 0.0, 0.0], [sx + w, sy, h]),
             ];
             for (i, (name, min, max)) in walls.into_iter().enumerate() {
-                let colour = [[170, 185, 200], [200, 190, 170], [180, 200, 180], [200, 180, 190]][i];
-                add(name.into(), wall, colour, Texture::Stripes, vec![Solid::Box { min, max }]);
+                add(name.into(), wall, room.wall_colours[i], room.wall_texture, 1.0, vec![Solid::Box { min, max }]);
             }
         }
         for (i, object) in file.objects.iter().enumerate() {
@@ -299,7 +339,13 @@ impl Scene {
                 };
                 solids.push(solid);
             }
-            add(object.name.clone(), label, object.colour, object.texture, solids);
+            if !(object.texture_scale.is_finite() && object.texture_scale > 0.0) {
+                return Err(invalid(
+                    field(".texture_scale"),
+                    format!("{} is not a positive scale", object.texture_scale),
+                ));
+            }
+            add(object.name.clone(), label, object.colour, object.texture, object.texture_scale, solids);
         }
         if parts.is_empty() {
             return Err(invalid("objects".into(), "the scene has neither a room nor objects".into()));
@@ -342,6 +388,7 @@ impl Scene {
             }
         }
         file.sensor.validate().map_err(|(field, reason)| invalid(format!("sensor.{field}"), reason))?;
+        file.lighting.validate().map_err(|(field, reason)| invalid(format!("lighting.{field}"), reason))?;
 
         Ok(Scene {
             name: file.name,
@@ -354,6 +401,7 @@ impl Scene {
             path: c.path.clone(),
             viewpoints: c.viewpoints.clone(),
             noise: file.sensor,
+            lighting: file.lighting,
         })
     }
 

@@ -22,7 +22,7 @@
 //! carries labels is integrated with them at once. A label image whose size differs from the
 //! frame's depth, or that is not `label16`, is an error naming the stamp: that frame is
 //! skipped. A label image no frame claims within `label_wait` messages is dropped with a
-//! warning. When the inputs close, waiting frames are integrated without labels.
+//! warning; one whose frame is here waiting for its pose waits with it, however long. When the inputs close, waiting frames are integrated without labels.
 
 use std::collections::{HashMap, VecDeque};
 
@@ -274,7 +274,10 @@ impl TsdfOperator {
             out.stage_progress("integration", done, Some(done + self.pairing.frames.len() as u64));
         }
         while let Some(front) = self.pairing.labels.front() {
-            if !closing && self.pairing.received - front.at < self.pairing.label_wait {
+            // A label image whose frame is here, waiting for its pose, is claimed: it waits with
+            // the frame however long the pose takes (poses may come only when the sequence ends).
+            let claimed = self.pairing.frames.iter().any(|f| f.needs_labels && f.timestamp_ns == front.timestamp_ns);
+            if !closing && (claimed || self.pairing.received - front.at < self.pairing.label_wait) {
                 break;
             }
             let stale = self.pairing.labels.pop_front().expect("front exists");

@@ -48,6 +48,7 @@ pub(super) fn typed(spec: &ParamSpec, value: &YamlNode) -> Result<ParamValue, Pa
         ParamType::FloatList { len, min, max } => float_list(spec, value, *len, *min, *max),
         ParamType::StringList { len } => string_list(spec, value, *len),
         ParamType::FloatRows { columns, rows, min, max } => float_rows(spec, value, *columns, *rows, *min, *max),
+        ParamType::StringRows { rows, columns } => string_rows(spec, value, *rows, *columns),
         ParamType::Pose(convention) => pose(spec, value, *convention),
         ParamType::Bool
         | ParamType::Int { .. }
@@ -100,6 +101,7 @@ fn wrong_type_hint(spec: &ParamSpec, found: &YamlValue) -> String {
             ParamType::FloatList { .. }
             | ParamType::StringList { .. }
             | ParamType::FloatRows { .. }
+            | ParamType::StringRows { .. }
             | ParamType::Pose(_),
             YamlValue::String(text),
         ) => Some(sequence_instead_of_string(spec, text)),
@@ -107,6 +109,7 @@ fn wrong_type_hint(spec: &ParamSpec, found: &YamlValue) -> String {
             ParamType::FloatList { .. }
             | ParamType::StringList { .. }
             | ParamType::FloatRows { .. }
+            | ParamType::StringRows { .. }
             | ParamType::Pose(_),
             _,
         ) => Some("write a YAML sequence `[a, b, c]`".to_string()),
@@ -256,6 +259,29 @@ fn string_list(spec: &ParamSpec, value: &YamlNode, len: ListLen) -> Result<Param
     Ok(ParamValue::List(values))
 }
 
+/// Rows of strings (`[[table, desk], [cabinet, cupboard]]`): each row is checked as a string
+/// list of `columns` strings, at the row's position.
+fn string_rows(
+    spec: &ParamSpec,
+    value: &YamlNode,
+    rows: ListLen,
+    columns: ListLen,
+) -> Result<ParamValue, ParamProblem> {
+    let items = sequence(spec, value)?;
+    check_len(spec, rows, items.len(), "row")?;
+    let n = items.len();
+    let mut values = Vec::with_capacity(n);
+    for (r, row) in items.iter().enumerate() {
+        if !matches!(row.value, YamlValue::Seq(_)) {
+            let what = format!("should be {}, but row {} of {n} is {}", spec.ty.name(), r + 1, row.value.kind_name());
+            let hint = format!("write each row as a sequence, `[[a, b], [c, d]]`; {}", describe(spec));
+            return Err(ParamProblem::wrong_type(what, hint, Some(row.pos)));
+        }
+        values.push(string_list(spec, row, columns)?);
+    }
+    Ok(ParamValue::List(values))
+}
+
 fn float_rows(
     spec: &ParamSpec,
     value: &YamlNode,
@@ -353,6 +379,9 @@ pub(super) fn describe(spec: &ParamSpec) -> String {
         ParamType::StringList { len } => format!("a list of {}", len.describe("strings")),
         ParamType::FloatRows { columns, rows, min, max } => {
             format!("a list of {}, each a list of {columns} numbers{}", rows.describe("rows"), range_suffix(*min, *max))
+        }
+        ParamType::StringRows { rows, columns } => {
+            format!("a list of {}, each a list of {}", rows.describe("rows"), columns.describe("strings"))
         }
         ParamType::Pose(convention) => format!("a pose {}", convention.describe()),
         ParamType::Bool | ParamType::String | ParamType::Path => spec.ty.name().to_string(),
