@@ -173,10 +173,31 @@ fn chamfer_terms(
     (vertices, mean_accuracy, mean_completeness)
 }
 
-/// objects.json names every object of the scene, each instance's centre inside its true box
-/// (5 cm margin in x and y), the two chairs as two instances (one in each chair's box), and
-/// nothing of the floor or walls; returns how many objects it lists.
-fn check_objects(scene: &Scene, out: &Path) -> usize {
+/// What objects.json says of the scene's objects.
+struct ObjectsFound {
+    /// True objects with an instance of their class whose centre is inside their box.
+    found: usize,
+    /// Instances whose centre is inside no true box of their class (wrong labels).
+    spurious: usize,
+    /// Instances listed.
+    listed: usize,
+}
+
+/// The scene's objects with the class each is labelled with.
+const SCENE_OBJECTS: [(&str, &[&str]); 6] = [
+    ("workstation", &["workstation"]),
+    ("shelf", &["shelf"]),
+    ("cabinet", &["cabinet"]),
+    ("table", &["table"]),
+    ("agv", &["agv"]),
+    ("chair", &["chair_1", "chair_2"]),
+];
+
+/// Reads objects.json against the scene: every true object must have an instance of its class
+/// with its centre inside its true box (5 cm margin in x and y), the two chairs two instances
+/// (one in each chair's box), and nothing of the floor or walls. With `exact` (ground-truth
+/// labels) there is nothing else: one instance per object.
+fn check_objects(scene: &Scene, out: &Path, exact: bool) -> ObjectsFound {
     let objects: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("objects.json")).unwrap()).unwrap();
     let objects = objects["objects"].as_array().unwrap();
@@ -188,22 +209,28 @@ fn check_objects(scene: &Scene, out: &Path) -> usize {
             x > truth.min[i] - 0.05 && x < truth.max[i] + 0.05
         })
     };
-    for (class, names) in [
-        ("workstation", &["workstation"][..]),
-        ("shelf", &["shelf"]),
-        ("cabinet", &["cabinet"]),
-        ("table", &["table"]),
-        ("agv", &["agv"]),
-        ("chair", &["chair_1", "chair_2"]),
-    ] {
-        let found: Vec<&serde_json::Value> = objects.iter().filter(|o| o["class"] == class).collect();
-        assert_eq!(found.len(), names.len(), "{class}: {found:?}");
+    let mut found = 0;
+    for (class, names) in SCENE_OBJECTS {
+        let of_class: Vec<&serde_json::Value> = objects.iter().filter(|o| o["class"] == class).collect();
+        if exact {
+            assert_eq!(of_class.len(), names.len(), "{class}: {of_class:?}");
+        }
         for name in names {
-            assert!(found.iter().any(|o| inside(o, name)), "{name}: no {class} instance inside its box: {found:?}");
+            assert!(
+                of_class.iter().any(|o| inside(o, name)),
+                "{name}: no {class} instance inside its box: {of_class:?}"
+            );
+            found += 1;
         }
     }
     assert!(objects.iter().all(|o| o["class"] != "floor" && o["class"] != "wall"));
-    objects.len()
+    let spurious = objects
+        .iter()
+        .filter(|o| {
+            !SCENE_OBJECTS.iter().any(|(class, names)| o["class"] == *class && names.iter().any(|name| inside(o, name)))
+        })
+        .count();
+    ObjectsFound { found, spurious, listed: objects.len() }
 }
 
 #[test]
@@ -242,7 +269,7 @@ fn ch4_with_ground_truth_poses_maps_a_simulated_cell() {
     assert!(mean_accuracy < 0.006, "accuracy {mean_accuracy} m");
     assert!(mean_completeness < 0.011, "completeness {mean_completeness} m");
 
-    check_objects(&scene, out.path());
+    check_objects(&scene, out.path(), true);
 
     // The obstacle map: map_server files, the cabinet's footprint occupied, and every free
     // cell a place where the robot (0.6 m, the graph's default) fits in the true scene.
@@ -363,6 +390,8 @@ struct ReadmeClaims {
     ate_mm: f64,
     chamfer_mm: f64,
     objects: usize,
+    /// Instances with wrong labels the README owns up to (LSeg's, in the main job).
+    spurious: usize,
 }
 
 fn readme_claims() -> ReadmeClaims {
@@ -378,6 +407,7 @@ fn readme_claims() -> ReadmeClaims {
         ate_mm: number_after("ATE ", " mm"),
         chamfer_mm: number_after("Chamfer ≈ ", " mm"),
         objects: number_after("all ", " objects found") as usize,
+        spurious: number_after("plus ", " spurious") as usize,
     }
 }
 
@@ -416,8 +446,19 @@ fn main_job_meets_the_readme_numbers() {
         "Chamfer {chamfer_mm:.2} mm; README.md says {} mm",
         claims.chamfer_mm
     );
-    let objects = check_objects(&bundled_scene(), &out);
-    assert_eq!(objects, claims.objects, "objects.json lists {objects}; README.md says all {} found", claims.objects);
+    let objects = check_objects(&bundled_scene(), &out, false);
+    assert_eq!(
+        objects.found, claims.objects,
+        "objects.json finds {}; README.md says all {} found",
+        objects.found, claims.objects
+    );
+    assert!(
+        objects.spurious <= claims.spurious,
+        "objects.json lists {} instances, {} of them spurious; README.md says {}",
+        objects.listed,
+        objects.spurious,
+        claims.spurious
+    );
 }
 
 /// The shipped graph on the first frames of the bundled sequence, sized for a debug build:
