@@ -230,7 +230,15 @@ fn damaged_and_foreign_files_are_errors_with_offset_and_kind_never_panics() {
         std::fs::write(&bad, &damaged).unwrap();
         let file = RecordingFile::open(&bad).unwrap();
         match file.info(ReadMode::Strict) {
-            Ok(_) => missed.push(at),
+            // `info` reads the summary and the chunk indexes; a flip elsewhere (inside a chunk's
+            // payload) must then be found by reading the messages.
+            Ok(_) => {
+                let read_whole =
+                    file.messages(ReadMode::Strict).map(|messages| messages.collect::<Result<Vec<_>, _>>());
+                if matches!(read_whole, Ok(Ok(_))) {
+                    missed.push(at);
+                }
+            }
             Err(e) => {
                 assert!(e.offset().is_some(), "{e}");
                 let text = e.to_string();
