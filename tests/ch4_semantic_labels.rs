@@ -113,7 +113,7 @@ fn compare(frames: usize, voxel: f64) -> [(f64, usize, f64, f64, Result<(), Stri
 }
 
 #[test]
-#[ignore = "about 8 minutes in a debug build: run in release (the main job in CI runs LSeg end to end)"]
+#[cfg_attr(debug_assertions, ignore = "about 8 minutes in a debug build: run in release (the main job in CI runs LSeg end to end)")]
 fn lseg_labels_the_map_of_a_prefix_nearly_as_well_as_the_ground_truth() {
     let [lseg, truth] = compare(10, 0.015);
     assert!(truth.0 > 0.95, "ground-truth labels: {:.4}", truth.0);
@@ -121,7 +121,7 @@ fn lseg_labels_the_map_of_a_prefix_nearly_as_well_as_the_ground_truth() {
 }
 
 #[test]
-#[ignore = "the whole sequence at 3/512 m voxels: run in release"]
+#[cfg_attr(debug_assertions, ignore = "the whole sequence at 3/512 m voxels: run in release")]
 fn lseg_labels_the_whole_map_and_every_object_is_found() {
     let [lseg, truth] = compare(100, 0.005859375);
     eprintln!("end to end: LSeg {:.1} s, ground-truth labels {:.1} s", lseg.3, truth.3);
