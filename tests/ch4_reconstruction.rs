@@ -422,7 +422,10 @@ const README_TOLERANCE_MM: f64 = 0.5;
 /// does after running the main job); otherwise it runs the graph here:
 /// `cargo test --release -p cellflow-tests --test ch4_reconstruction -- --ignored --nocapture`.
 #[test]
-#[cfg_attr(debug_assertions, ignore = "the whole sequence at 3/512 m voxels: minutes in a debug build; CI runs it optimised (--include-ignored)")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "the whole sequence at 3/512 m voxels: minutes in a debug build; CI runs it optimised (--include-ignored)"
+)]
 fn main_job_meets_the_readme_numbers() {
     let claims = readme_claims();
     let here = tempfile::tempdir().unwrap();
@@ -481,7 +484,10 @@ fn estimated_poses_on_a_prefix_of_the_bundled_cell() {
 /// The cell without sensor noise (the clean-sequence check: ground-truth poses,
 /// 3/512 m voxels, 20 frames at 320x240 this test writes): `--ignored` as above.
 #[test]
-#[cfg_attr(debug_assertions, ignore = "full-resolution run: minutes in a debug build; CI runs it optimised (--include-ignored)")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "full-resolution run: minutes in a debug build; CI runs it optimised (--include-ignored)"
+)]
 fn clean_cell_at_open3d_voxels() {
     let mut scene = Scene::load(&repo_root().join("graphs/scenes/cell.yaml")).unwrap().with_image_size(320, 240);
     scene.frames = 20;

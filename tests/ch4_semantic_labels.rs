@@ -113,7 +113,10 @@ fn compare(frames: usize, voxel: f64) -> [(f64, usize, f64, f64, Result<(), Stri
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "about 8 minutes in a debug build: run in release (the main job in CI runs LSeg end to end)")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "about 8 minutes in a debug build: run in release (the main job in CI runs LSeg end to end)"
+)]
 fn lseg_labels_the_map_of_a_prefix_nearly_as_well_as_the_ground_truth() {
     let [lseg, truth] = compare(10, 0.015);
     assert!(truth.0 > 0.95, "ground-truth labels: {:.4}", truth.0);
